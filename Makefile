@@ -1,0 +1,27 @@
+# Two commands do all the set-up on a fresh machine with Python 3.11:
+#   make repro   — build .venv from environment.lock, install ssmdp, run the DVC pipeline
+#   make test    — same .venv, run the test suite
+PYTHON ?= python3
+VENV := .venv
+export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
+
+.PHONY: repro test lint demo clean-venv
+
+$(VENV)/.installed: environment.lock pyproject.toml
+	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "ssmdp needs Python >= 3.11"'
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet -r environment.lock
+	$(VENV)/bin/pip install --quiet --no-deps -e .
+	touch $@
+
+repro: $(VENV)/.installed
+	dvc repro
+
+test: $(VENV)/.installed
+	python -m pytest
+
+lint: $(VENV)/.installed
+	ruff check . && ruff format --check .
+
+clean-venv:
+	rm -rf $(VENV)

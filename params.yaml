@@ -1,0 +1,53 @@
+# Paper-scale settings of the ssmdp pipeline. Validated by ssmdp.config before any stage starts work;
+# `dvc repro` reruns exactly the stages whose keys below (or code) changed.
+
+# The MuJoCo tasks (gymnasium v5) the pipeline runs over.
+tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5]
+
+# L-inf attack budget on the victim-normalized observation, as in Zhang et al.'s released models.
+epsilon:
+  Hopper-v5: 0.075
+  HalfCheetah-v5: 0.15
+  Walker2d-v5: 0.05
+  Ant-v5: 0.15
+
+# Episode seeds are base, base+1, ...; each purpose has its own base, 100,000 apart, so no
+# episode is used for two purposes (selection is never done on evaluation episodes).
+seeds:
+  train: 0
+  victim_selection: 100000
+  adversary_selection: 200000
+  sarsa: 300000
+  search: 400000
+  gate_selection: 500000
+  evaluation: 900000
+
+# Parallel episodes in every evaluation rollout (one batched forward pass per step).
+rollout_envs: 16
+
+victim:
+  ppo:
+    n_envs: 16
+    n_steps: 256
+    batch_size: 512
+    n_epochs: 10
+    learning_rate: 3.0e-4
+    anneal_lr: true
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    log_std_init: 0.0
+    net_arch: [64, 64]
+    activation: tanh
+  clip_obs: 10.0            # VecNormalize clip, observations and rewards
+  eval_every: 100000        # env steps between selection evaluations
+  selection_episodes: 10    # seeds.victim_selection episodes per selection evaluation
+  final_episodes: 50        # seeds.evaluation episodes for the reported natural return
+  timesteps:
+    Hopper-v5: 2000000
+    HalfCheetah-v5: 2000000
+    Walker2d-v5: 2000000
+    Ant-v5: 5000000

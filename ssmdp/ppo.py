@@ -1,0 +1,104 @@
+"""SB3 PPO as every stage here uses it: built from :class:`~ssmdp.config.PPOSettings`, trained with
+periodic selection on held-out episodes, keeping the best checkpoint.
+
+PPO on MuJoCo is unstable between checkpoints, so the artefact is the best one seen on the
+selection episodes, never simply the last.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv
+
+from ssmdp.config import PPOSettings
+
+ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
+
+
+def build_ppo(settings: PPOSettings, env: VecEnv, seed: int, verbose: int = 0) -> PPO:
+    """An SB3 PPO with the given hyperparameters; the learning rate decays linearly to 0 if asked."""
+    lr = settings.learning_rate
+    schedule = (lambda progress: progress * lr) if settings.anneal_lr else lr
+    return PPO(
+        "MlpPolicy",
+        env,
+        learning_rate=schedule,
+        n_steps=settings.n_steps,
+        batch_size=settings.batch_size,
+        n_epochs=settings.n_epochs,
+        gamma=settings.gamma,
+        gae_lambda=settings.gae_lambda,
+        clip_range=settings.clip_range,
+        ent_coef=settings.ent_coef,
+        vf_coef=settings.vf_coef,
+        max_grad_norm=settings.max_grad_norm,
+        policy_kwargs=dict(
+            net_arch=dict(pi=list(settings.net_arch), vf=list(settings.net_arch)),
+            activation_fn=ACTIVATIONS[settings.activation],
+            log_std_init=settings.log_std_init,
+        ),
+        seed=seed,
+        device="cpu",
+        verbose=verbose,
+    )
+
+
+@dataclass
+class Selection:
+    """What :class:`SelectBest` records: one row per evaluation, and the best so far."""
+
+    curve: list[dict] = field(default_factory=list)
+    best_score: float = float("inf")
+    best_step: int = -1
+
+
+class SelectBest(BaseCallback):
+    """Every ``every`` env steps, score the current model (lower is better) and save it if best.
+
+    Args:
+        every: env steps between evaluations (rounded up to whole rollouts).
+        evaluate: model → dict with at least ``score`` (lower is better); the whole dict is logged.
+        save: called with the model whenever it is the best so far.
+    """
+
+    def __init__(self, every: int, evaluate: Callable[[PPO], dict], save: Callable[[PPO], None]):
+        super().__init__()
+        self.every = every
+        self.evaluate = evaluate
+        self.save = save
+        self.selection = Selection()
+        self._next = every
+        self._t0 = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.num_timesteps >= self._next:
+            self._next += self.every
+            self.check()
+
+    def check(self) -> None:
+        row = {"timesteps": int(self.num_timesteps), **self.evaluate(self.model)}
+        row["wall_seconds"] = time.perf_counter() - self._t0
+        self.selection.curve.append(row)
+        if row["score"] < self.selection.best_score:
+            self.selection.best_score = row["score"]
+            self.selection.best_step = row["timesteps"]
+            self.save(self.model)
+        if self.verbose or True:
+            print(
+                f"[select] step {row['timesteps']:>9,}  score {row['score']:10.1f}  "
+                f"best {self.selection.best_score:10.1f} @ {self.selection.best_step:,}",
+                flush=True,
+            )
+
+    def _on_training_end(self) -> None:
+        if not self.selection.curve or self.selection.curve[-1]["timesteps"] != self.num_timesteps:
+            self.check()

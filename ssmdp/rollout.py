@@ -1,0 +1,165 @@
+"""The one attacked-episode loop: every evaluation, β search, selection and test runs through it.
+
+Per step, for the whole batch of parallel episodes at once::
+
+    x = victim.normalize(o);  δ = adversary.perturb(x);  g = gate.decide(x, δ);  a = victim.act(x + g·δ)
+
+Each episode is reset with its own seed, whichever parallel slot it lands in, so returns are a
+function of the seeds (and of the stochastic parts' own seeds), not of the batch layout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import pandas as pd
+
+from ssmdp.envs import make_rollout_envs
+from ssmdp.victim import Victim
+
+
+class Adversary(Protocol):
+    """A preliminary adversary h: batched ``perturb(x) -> δ`` with ``‖δ‖∞ ≤ epsilon``."""
+
+    epsilon: float
+
+    def perturb(self, x: np.ndarray) -> np.ndarray: ...
+
+
+class Gate(Protocol):
+    """When to attack: batched ``decide(x, δ) -> g ∈ {0, 1}``; ``g = 1`` means the victim sees ``x + δ``."""
+
+    def decide(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Step:
+    """What one batched step did, for observers (transition collection, tests).
+
+    ``slots`` are the rows of the batch that belong to a requested episode; ``episodes`` their
+    index into ``seeds``. Arrays are already restricted to those rows.
+    """
+
+    episodes: np.ndarray
+    x: np.ndarray
+    delta: np.ndarray
+    gate: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    next_obs: np.ndarray
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """Per-episode outcome, in the order of the seeds."""
+
+    seeds: np.ndarray
+    returns: np.ndarray
+    lengths: np.ndarray
+    attacked_steps: np.ndarray
+
+    @property
+    def attack_rates(self) -> np.ndarray:
+        return self.attacked_steps / self.lengths
+
+    def summary(self) -> dict[str, float | int]:
+        """Mean and std of the return, mean attack rate (episode average), episode count."""
+        return {
+            "mean": float(self.returns.mean()),
+            "std": float(self.returns.std()),
+            "attack_rate": float(self.attack_rates.mean()),
+            "episodes": int(len(self.returns)),
+        }
+
+    def to_frame(self) -> pd.DataFrame:
+        return pd.DataFrame(
+            {
+                "seed": self.seeds,
+                "return": self.returns,
+                "length": self.lengths,
+                "attack_rate": self.attack_rates,
+            }
+        )
+
+
+def rollout(
+    victim: Victim,
+    task: str,
+    seeds: Sequence[int],
+    *,
+    adversary: Adversary | None = None,
+    gate: Gate | None = None,
+    n_envs: int = 16,
+    on_step: Callable[[Step], None] | None = None,
+) -> RolloutResult:
+    """Run one episode per seed, ``n_envs`` at a time, and return their returns and attack rates.
+
+    Args:
+        victim: the fixed policy.
+        task: gymnasium task id; its observation size must fit the victim.
+        seeds: one reset seed per episode.
+        adversary: h; ``None`` means no attack.
+        gate: when to apply h; ``None`` with an adversary means every step (the full-time attack).
+        n_envs: parallel episodes; one forward pass of each policy per step for all of them.
+        on_step: called after every batched step with a :class:`Step`.
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("rollout needs at least one seed")
+    if gate is not None and adversary is None:
+        raise ValueError("a gate needs an adversary to gate")
+    n = min(n_envs, len(seeds))
+    envs = make_rollout_envs(task, n)
+    try:
+        obs_dim = envs.single_observation_space.shape[0]
+        if obs_dim != victim.obs_dim:
+            raise ValueError(f"{task} gives observations of size {obs_dim}, the victim expects {victim.obs_dim}")
+        returns = np.zeros(len(seeds))
+        lengths = np.zeros(len(seeds), dtype=np.int64)
+        attacked = np.zeros(len(seeds), dtype=np.int64)
+        slot_episode = np.arange(n)  # episode index running in each slot, −1 once idle
+        next_episode = n
+        obs, _ = envs.reset(seed=seeds[:n])
+        while (slot_episode >= 0).any():
+            x = victim.normalize(obs)
+            if adversary is None:
+                delta = np.zeros_like(x)
+                g = np.zeros(n, dtype=np.int64)
+            else:
+                delta = adversary.perturb(x)
+                g = np.ones(n, dtype=np.int64) if gate is None else np.asarray(gate.decide(x, delta), dtype=np.int64)
+            action = victim.act(x + g[:, None] * delta)
+            obs, reward, terminated, truncated, _ = envs.step(action)
+
+            live = slot_episode >= 0
+            ep = slot_episode[live]
+            returns[ep] += reward[live]
+            lengths[ep] += 1
+            attacked[ep] += g[live]
+            if on_step is not None:
+                on_step(
+                    Step(ep, x[live], delta[live], g[live], action[live], reward[live],
+                         terminated[live], truncated[live], obs[live])
+                )
+
+            done = terminated | truncated
+            if done.any():
+                reset_seeds = [0] * n
+                for slot in np.flatnonzero(done):
+                    if slot_episode[slot] >= 0 and next_episode < len(seeds):
+                        slot_episode[slot] = next_episode
+                        reset_seeds[slot] = seeds[next_episode]
+                        next_episode += 1
+                    else:
+                        # No episode left for this slot: keep it stepping on a fixed dummy seed,
+                        # ignored, until the others finish.
+                        slot_episode[slot] = -1
+                obs, _ = envs.reset(seed=reset_seeds, options={"reset_mask": done})
+    finally:
+        envs.close()
+    return RolloutResult(np.array(seeds), returns, lengths, attacked)

@@ -1,0 +1,78 @@
+"""Training a victim: SB3 PPO with VecNormalize (observations and rewards, clip 10) on a task."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
+
+from ssmdp.config import Params, episode_seeds
+from ssmdp.envs import check_task
+from ssmdp.io import atomic_save, write_json
+from ssmdp.ppo import SelectBest, build_ppo
+from ssmdp.rollout import rollout
+from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, Victim
+
+
+def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: bool = False) -> dict:
+    """Train the victim of ``task`` and write ``model.zip``, ``vecnormalize.pkl``, ``metrics.json``
+    and ``curve.csv`` to ``out_dir``. Returns the metrics."""
+    import pandas as pd
+
+    check_task(task)
+    s = params.victim
+    timesteps = s.timesteps[task]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seed = params.seeds.train
+
+    venv = VecNormalize(
+        make_vec_env(task, n_envs=s.ppo.n_envs, seed=seed),
+        norm_obs=True,
+        norm_reward=True,
+        clip_obs=s.clip_obs,
+        clip_reward=s.clip_obs,
+        gamma=s.ppo.gamma,
+    )
+    model = build_ppo(s.ppo, venv, seed=seed)
+    selection_seeds = episode_seeds(params.seeds.victim_selection, s.selection_episodes)
+
+    def snapshot(m) -> Victim:
+        return Victim.from_sb3(m, venv.obs_rms, venv.clip_obs, venv.epsilon)
+
+    def evaluate(m) -> dict:
+        res = rollout(snapshot(m), task, selection_seeds, n_envs=params.rollout_envs).summary()
+        return {"score": -res["mean"], "return_mean": res["mean"], "return_std": res["std"]}
+
+    def save(m) -> None:
+        atomic_save(out_dir / MODEL_FILE, m.save)
+        # Freeze a copy of the statistics *as they were* for this checkpoint.
+        atomic_save(out_dir / VECNORMALIZE_FILE, venv.save)
+
+    select = SelectBest(s.eval_every, evaluate, save)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=select, progress_bar=progress_bar)
+    wall = time.perf_counter() - t0
+    venv.close()
+
+    curve = pd.DataFrame(select.selection.curve)
+    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+
+    victim = Victim.load(out_dir, task)
+    final = rollout(victim, task, episode_seeds(params.seeds.evaluation, s.final_episodes), n_envs=params.rollout_envs)
+    metrics = {
+        "task": task,
+        "return_mean": final.summary()["mean"],
+        "return_std": final.summary()["std"],
+        "episodes": s.final_episodes,
+        "episode_seeds": "seeds.evaluation",
+        "best_timesteps": select.selection.best_step,
+        "best_selection_return": -select.selection.best_score,
+        "timesteps": int(model.num_timesteps),
+        "wall_seconds": wall,
+        "env_steps_per_second": model.num_timesteps / wall,
+    }
+    write_json(out_dir / "metrics.json", metrics)
+    return metrics
