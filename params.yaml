@@ -25,6 +25,10 @@ seeds:
 # Parallel episodes in every evaluation rollout (one batched forward pass per step).
 rollout_envs: 16
 
+# torch CPU threads per stage. Float results differ slightly between thread counts; 1 keeps runs
+# reproducible and lets two stages share a 2-core machine.
+torch_threads: 1
+
 victim:
   ppo:
     n_envs: 16
@@ -49,5 +53,37 @@ victim:
   timesteps:
     Hopper-v5: 2000000
     HalfCheetah-v5: 2000000
-    Walker2d-v5: 2000000
-    Ant-v5: 5000000
+    Walker2d-v5: 3000000
+    Ant-v5: 6000000
+
+# The Optimal Attack h (Zhang et al. 2021): PPO in the SA-MDP against the frozen victim. Each
+# entry of `scan` overrides some `ppo` keys; every run keeps its best checkpoint on the
+# seeds.adversary_selection episodes, and the run that hurts the victim most there is kept.
+adversary:
+  ppo:
+    n_envs: 16
+    n_steps: 256
+    batch_size: 512
+    n_epochs: 10
+    learning_rate: 3.0e-4
+    anneal_lr: true
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    log_std_init: 0.0
+    net_arch: [64, 64]
+    activation: tanh
+  scan:
+    - {learning_rate: 3.0e-4}
+    - {learning_rate: 1.0e-3}
+  eval_every: 100000
+  selection_episodes: 10
+  final_episodes: 50
+  timesteps:
+    Hopper-v5: 1000000
+    HalfCheetah-v5: 1000000
+    Walker2d-v5: 1000000
+    Ant-v5: 2000000

@@ -3,13 +3,15 @@
 Every stage reads its settings through :func:`load_params`, so a typo, a wrong type or an
 out-of-range value fails here — naming the key, the value and what is allowed — before any
 training starts. Models forbid unknown keys and coerce nothing (``strict``), so ``"1e6"`` is not a
-number of timesteps and ``epsion`` is not ``epsilon``.
+number of timesteps and ``epsion`` is not ``epsilon``. Nothing has a default here: every value the
+pipeline uses is written in ``params.yaml``, where DVC tracks it.
 """
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -21,6 +23,7 @@ TASKS: tuple[str, ...] = ("Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5"
 SEED_SPAN = 100_000
 
 PositiveInt = Annotated[int, Field(gt=0)]
+NonNegativeInt = Annotated[int, Field(ge=0)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 UnitOpen = Annotated[float, Field(gt=0, lt=1)]
 
@@ -36,19 +39,19 @@ class _Strict(BaseModel):
 class Seeds(_Strict):
     """Seeds, one per purpose; episode seeds of different purposes never coincide."""
 
-    train: int = Field(0, ge=0, description="torch / PPO / environment seed for training")
-    victim_selection: int = Field(1 * SEED_SPAN, ge=0, description="episodes that pick the best victim checkpoint")
-    adversary_selection: int = Field(2 * SEED_SPAN, ge=0, description="episodes that pick the adversary run")
-    sarsa: int = Field(3 * SEED_SPAN, ge=0, description="episodes Robust Sarsa fits on and is checked on")
-    search: int = Field(4 * SEED_SPAN, ge=0, description="episodes of the β search")
-    gate_selection: int = Field(5 * SEED_SPAN, ge=0, description="episodes that pick the gate checkpoint")
-    evaluation: int = Field(9 * SEED_SPAN, ge=0, description="the 50 evaluation episodes of every method")
+    train: NonNegativeInt  # torch / PPO / environment seed of every training run
+    victim_selection: NonNegativeInt  # episodes that pick the best victim checkpoint
+    adversary_selection: NonNegativeInt  # episodes that pick the adversary run and checkpoint
+    sarsa: NonNegativeInt  # episodes Robust Sarsa fits on and is checked on
+    search: NonNegativeInt  # episodes of the β search
+    gate_selection: NonNegativeInt  # episodes that pick the gate checkpoint
+    evaluation: NonNegativeInt  # the evaluation episodes of every method, used for nothing else
 
     @model_validator(mode="after")
     def _apart(self) -> Seeds:
         bases = {k: v for k, v in self.model_dump().items() if k != "train"}
         ordered = sorted(bases.items(), key=lambda kv: kv[1])
-        for (ka, va), (kb, vb) in zip(ordered, ordered[1:]):
+        for (ka, va), (kb, vb) in itertools.pairwise(ordered):
             if vb - va < SEED_SPAN:
                 raise ValueError(
                     f"seeds.{ka}={va} and seeds.{kb}={vb} are closer than {SEED_SPAN}: "
@@ -60,32 +63,56 @@ class Seeds(_Strict):
 class PPOSettings(_Strict):
     """SB3 PPO hyperparameters (the names are SB3's)."""
 
-    n_envs: PositiveInt = 16
-    n_steps: PositiveInt = 256
-    batch_size: PositiveInt = 512
-    n_epochs: PositiveInt = 10
-    learning_rate: PositiveFloat = 3e-4
-    anneal_lr: bool = True
-    gamma: UnitOpen = 0.99
-    gae_lambda: Annotated[float, Field(gt=0, le=1)] = 0.95
-    clip_range: PositiveFloat = 0.2
-    ent_coef: Annotated[float, Field(ge=0)] = 0.0
-    vf_coef: PositiveFloat = 0.5
-    max_grad_norm: PositiveFloat = 0.5
-    log_std_init: float = 0.0
-    net_arch: list[PositiveInt] = Field(default_factory=lambda: [64, 64])
-    activation: str = Field("tanh", pattern="^(tanh|relu)$")
+    n_envs: PositiveInt
+    n_steps: PositiveInt
+    batch_size: PositiveInt
+    n_epochs: PositiveInt
+    learning_rate: PositiveFloat
+    anneal_lr: bool  # decay the learning rate linearly to 0
+    gamma: UnitOpen
+    gae_lambda: Annotated[float, Field(gt=0, le=1)]
+    clip_range: PositiveFloat
+    ent_coef: Annotated[float, Field(ge=0)]
+    vf_coef: PositiveFloat
+    max_grad_norm: PositiveFloat
+    log_std_init: float
+    net_arch: list[PositiveInt] = Field(min_length=1)
+    activation: Literal["tanh", "relu"]
 
 
 class VictimSettings(_Strict):
     """Victim training: PPO on the task with VecNormalize, keeping the best checkpoint."""
 
-    ppo: PPOSettings = PPOSettings()
-    clip_obs: PositiveFloat = 10.0
-    eval_every: PositiveInt = Field(100_000, description="env steps between selection evaluations")
-    selection_episodes: PositiveInt = 10
-    final_episodes: PositiveInt = 50
+    ppo: PPOSettings
+    clip_obs: PositiveFloat  # VecNormalize clip of observations and rewards
+    eval_every: PositiveInt  # env steps between selection evaluations
+    selection_episodes: PositiveInt
+    final_episodes: PositiveInt
     timesteps: dict[str, PositiveInt]
+
+
+class AdversarySettings(_Strict):
+    """The Optimal Attack h: PPO in the SA-MDP, a small scan over ``scan`` overrides of ``ppo``."""
+
+    ppo: PPOSettings
+    scan: list[dict[str, float]] = Field(min_length=1)  # each entry overrides some ppo keys
+    eval_every: PositiveInt
+    selection_episodes: PositiveInt
+    final_episodes: PositiveInt
+    timesteps: dict[str, PositiveInt]
+
+    def scan_settings(self) -> list[PPOSettings]:
+        """The PPO settings of each scan run."""
+        return [PPOSettings.model_validate({**self.ppo.model_dump(), **override}) for override in self.scan]
+
+    @model_validator(mode="after")
+    def _scan_keys_known(self) -> AdversarySettings:
+        for i, override in enumerate(self.scan):
+            unknown = set(override) - set(PPOSettings.model_fields)
+            if unknown:
+                raise ValueError(f"scan[{i}]: unknown PPO keys {sorted(unknown)}")
+            PPOSettings.model_validate({**self.ppo.model_dump(), **override})
+        return self
 
 
 class Params(_Strict):
@@ -93,9 +120,11 @@ class Params(_Strict):
 
     tasks: list[str] = Field(min_length=1)
     epsilon: dict[str, UnitOpen]
-    seeds: Seeds = Seeds()
-    rollout_envs: PositiveInt = Field(16, description="parallel episodes in every evaluation rollout")
+    seeds: Seeds
+    rollout_envs: PositiveInt  # parallel episodes in every evaluation rollout
+    torch_threads: PositiveInt  # CPU threads of torch in every stage (results depend on it, slightly)
     victim: VictimSettings
+    adversary: AdversarySettings
 
     @model_validator(mode="after")
     def _tasks_known_and_covered(self) -> Params:
@@ -104,7 +133,12 @@ class Params(_Strict):
                 raise ValueError(f"tasks: unknown task {task!r}; allowed: {', '.join(TASKS)}")
         if len(set(self.tasks)) != len(self.tasks):
             raise ValueError(f"tasks: {self.tasks} lists a task twice")
-        for section, table in (("epsilon", self.epsilon), ("victim.timesteps", self.victim.timesteps)):
+        per_task = (
+            ("epsilon", self.epsilon),
+            ("victim.timesteps", self.victim.timesteps),
+            ("adversary.timesteps", self.adversary.timesteps),
+        )
+        for section, table in per_task:
             for task in table:
                 if task not in TASKS:
                     raise ValueError(f"{section}: unknown task {task!r}; allowed: {', '.join(TASKS)}")

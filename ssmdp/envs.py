@@ -23,9 +23,7 @@ def make_rollout_envs(task: str, n: int) -> SyncVectorEnv:
     """``n`` copies of ``task`` that the caller resets one by one (autoreset off), so every episode
     gets its own seed wherever in the batch it runs."""
     check_task(task)
-    return SyncVectorEnv(
-        [lambda: make_env(task) for _ in range(n)], autoreset_mode=AutoresetMode.DISABLED
-    )
+    return SyncVectorEnv([lambda: make_env(task) for _ in range(n)], autoreset_mode=AutoresetMode.DISABLED)
 
 
 def spaces(task: str) -> tuple[int, int]:

@@ -92,12 +92,11 @@ class SelectBest(BaseCallback):
             self.selection.best_score = row["score"]
             self.selection.best_step = row["timesteps"]
             self.save(self.model)
-        if self.verbose or True:
-            print(
-                f"[select] step {row['timesteps']:>9,}  score {row['score']:10.1f}  "
-                f"best {self.selection.best_score:10.1f} @ {self.selection.best_step:,}",
-                flush=True,
-            )
+        print(
+            f"[select] step {row['timesteps']:>9,}  score {row['score']:10.1f}  "
+            f"best {self.selection.best_score:10.1f} @ {self.selection.best_step:,}",
+            flush=True,
+        )
 
     def _on_training_end(self) -> None:
         if not self.selection.curve or self.selection.curve[-1]["timesteps"] != self.num_timesteps:

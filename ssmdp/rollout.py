@@ -73,7 +73,7 @@ class RolloutResult:
             "mean": float(self.returns.mean()),
             "std": float(self.returns.std()),
             "attack_rate": float(self.attack_rates.mean()),
-            "episodes": int(len(self.returns)),
+            "episodes": len(self.returns),
         }
 
     def to_frame(self) -> pd.DataFrame:
@@ -118,7 +118,9 @@ def rollout(
     try:
         obs_dim = envs.single_observation_space.shape[0]
         if obs_dim != victim.obs_dim:
-            raise ValueError(f"{task} gives observations of size {obs_dim}, the victim expects {victim.obs_dim}")
+            raise ValueError(
+                f"{task} gives observations of size {obs_dim}, the victim expects {victim.obs_dim}"
+            )
         returns = np.zeros(len(seeds))
         lengths = np.zeros(len(seeds), dtype=np.int64)
         attacked = np.zeros(len(seeds), dtype=np.int64)
@@ -132,7 +134,11 @@ def rollout(
                 g = np.zeros(n, dtype=np.int64)
             else:
                 delta = adversary.perturb(x)
-                g = np.ones(n, dtype=np.int64) if gate is None else np.asarray(gate.decide(x, delta), dtype=np.int64)
+                g = (
+                    np.ones(n, dtype=np.int64)
+                    if gate is None
+                    else np.asarray(gate.decide(x, delta), dtype=np.int64)
+                )
             action = victim.act(x + g[:, None] * delta)
             obs, reward, terminated, truncated, _ = envs.step(action)
 
@@ -143,8 +149,17 @@ def rollout(
             attacked[ep] += g[live]
             if on_step is not None:
                 on_step(
-                    Step(ep, x[live], delta[live], g[live], action[live], reward[live],
-                         terminated[live], truncated[live], obs[live])
+                    Step(
+                        ep,
+                        x[live],
+                        delta[live],
+                        g[live],
+                        action[live],
+                        reward[live],
+                        terminated[live],
+                        truncated[live],
+                        obs[live],
+                    )
                 )
 
             done = terminated | truncated

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -22,6 +23,7 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
     import pandas as pd
 
     check_task(task)
+    torch.set_num_threads(params.torch_threads)
     s = params.victim
     timesteps = s.timesteps[task]
     out_dir = Path(out_dir)
@@ -61,7 +63,9 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
     atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
 
     victim = Victim.load(out_dir, task)
-    final = rollout(victim, task, episode_seeds(params.seeds.evaluation, s.final_episodes), n_envs=params.rollout_envs)
+    final = rollout(
+        victim, task, episode_seeds(params.seeds.evaluation, s.final_episodes), n_envs=params.rollout_envs
+    )
     metrics = {
         "task": task,
         "return_mean": final.summary()["mean"],

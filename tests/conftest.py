@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -15,29 +16,31 @@ REPO = Path(__file__).resolve().parent.parent
 TASK = "Hopper-v5"
 
 
-def tiny_params(task: str = TASK, **victim_overrides) -> dict:
-    """A valid params mapping on a budget of seconds."""
-    victim = {
-        "ppo": {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1},
-        "eval_every": 128,
-        "selection_episodes": 2,
-        "final_episodes": 2,
-        "timesteps": {task: 256},
-    }
-    victim.update(victim_overrides)
-    return {"tasks": [task], "epsilon": {task: 0.075}, "rollout_envs": 2, "victim": victim}
+def tiny_params(task: str = TASK) -> dict:
+    """The repo's params.yaml cut down to one task and a budget of seconds (a fresh copy each call)."""
+    raw = yaml.safe_load((REPO / "params.yaml").read_text())
+    tiny_ppo = {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    raw["tasks"] = [task]
+    raw["epsilon"] = {task: raw["epsilon"][task]}
+    raw["rollout_envs"] = 2
+    for stage in ("victim", "adversary"):
+        raw[stage]["ppo"].update(tiny_ppo)
+        raw[stage].update(eval_every=128, selection_episodes=2, final_episodes=2, timesteps={task: 256})
+    raw["adversary"]["scan"] = raw["adversary"]["scan"][:2]
+    return raw
 
 
 @pytest.fixture(scope="session")
 def victim_dir(tmp_path_factory) -> Path:
     """An untrained (randomly initialised) SB3 victim for Hopper with real VecNormalize statistics."""
     out = tmp_path_factory.mktemp("victim")
+    ppo = {**tiny_params()["victim"]["ppo"], "log_std_init": -1.0}
     venv = VecNormalize(make_vec_env(TASK, n_envs=2, seed=0), clip_obs=10.0)
     venv.reset()
     rng = np.random.default_rng(0)
     for _ in range(50):  # move the running statistics away from (0, 1)
         venv.step(rng.uniform(-1, 1, size=(2, 3)).astype(np.float32))
-    model = build_ppo(PPOSettings(n_envs=2, n_steps=64, batch_size=64, log_std_init=-1.0), venv, seed=0)
+    model = build_ppo(PPOSettings.model_validate(ppo), venv, seed=0)
     model.save(out / MODEL_FILE)
     venv.save(out / VECNORMALIZE_FILE)
     return out

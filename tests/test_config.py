@@ -6,8 +6,8 @@ import copy
 
 import pytest
 import yaml
-
 from conftest import REPO, tiny_params
+
 from ssmdp.config import ConfigError, episode_seeds, load_params, parse_params
 
 
@@ -28,6 +28,7 @@ def test_repo_params_are_valid():
 
 def test_tiny_params_are_valid():
     assert parse_params(tiny_params()).victim.timesteps == {"Hopper-v5": 256}
+    assert parse_params(tiny_params("Ant-v5")).epsilon == {"Ant-v5": 0.15}
 
 
 def test_unknown_task():
@@ -45,7 +46,11 @@ def test_epsilon_missing_for_a_task():
 
 @pytest.mark.parametrize("steps", [0, -5])
 def test_non_positive_timesteps(steps):
-    _bad(lambda r: r["victim"]["timesteps"].update({"Hopper-v5": steps}), "victim.timesteps.Hopper-v5", "greater than 0")
+    _bad(
+        lambda r: r["victim"]["timesteps"].update({"Hopper-v5": steps}),
+        "victim.timesteps.Hopper-v5",
+        "greater than 0",
+    )
 
 
 def test_non_positive_episodes():
@@ -58,12 +63,26 @@ def test_unknown_key_is_a_typo():
 
 
 def test_wrong_type_is_not_coerced():
-    _bad(lambda r: r["victim"]["timesteps"].update({"Hopper-v5": "1e6"}), "victim.timesteps.Hopper-v5", "'1e6'")
+    _bad(
+        lambda r: r["victim"]["timesteps"].update({"Hopper-v5": "1e6"}), "victim.timesteps.Hopper-v5", "'1e6'"
+    )
     _bad(lambda r: r["victim"]["ppo"].update(learning_rate="fast"), "victim.ppo.learning_rate")
 
 
 def test_overlapping_seed_ranges():
-    _bad(lambda r: r.update(seeds={"search": 5, "evaluation": 10}), "seeds.search=5", "seeds.evaluation=10")
+    _bad(lambda r: r["seeds"].update(search=5, evaluation=10), "seeds.search=5", "seeds.evaluation=10")
+
+
+def test_missing_key_has_no_silent_default():
+    _bad(lambda r: r["victim"]["ppo"].pop("gamma"), "victim.ppo.gamma", "Field required")
+
+
+def test_adversary_scan_overrides_are_checked():
+    _bad(lambda r: r["adversary"].update(scan=[]), "adversary.scan")
+    _bad(lambda r: r["adversary"].update(scan=[{"learning_rat": 1e-3}]), "learning_rat")
+    _bad(lambda r: r["adversary"].update(scan=[{"learning_rate": -1.0}]), "learning_rate")
+    lrs = [s.learning_rate for s in parse_params(tiny_params()).adversary.scan_settings()]
+    assert lrs == [3e-4, 1e-3]
 
 
 def test_not_a_mapping_and_missing_file(tmp_path):

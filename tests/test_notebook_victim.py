@@ -8,8 +8,8 @@ import nbformat
 import papermill as pm
 import pytest
 import yaml
-
 from conftest import REPO, TASK, tiny_params
+
 from ssmdp.victim import Victim
 
 
@@ -27,7 +27,9 @@ def test_victim_notebook_tiny(tmp_path):
         progress_bar=False,
     )
     nb = nbformat.read(executed, as_version=4)
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"]
+    errors = [
+        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"
+    ]
     assert not errors
     for name in ("model.zip", "vecnormalize.pkl", "metrics.json", "curve.csv", "curve.png"):
         assert (out / name).is_file(), name

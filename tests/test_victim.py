@@ -6,8 +6,8 @@ import shutil
 
 import numpy as np
 import pytest
-
 from conftest import TASK
+
 from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, CheckpointError, Victim
 
 

@@ -26,7 +26,10 @@ choice.
 Artefacts (`data/<task>/victim/`): `model.zip` (SB3 PPO), `vecnormalize.pkl` (frozen statistics),
 `metrics.json`, `curve.csv` and `curve.png`.""",
         ),
-        ("parameters", 'task = "Hopper-v5"\nparams_path = "params.yaml"\nout_dir = None  # default: data/<task>/victim'),
+        (
+            "parameters",
+            'task = "Hopper-v5"\nparams_path = "params.yaml"\nout_dir = None  # default: data/<task>/victim',
+        ),
         (
             "code",
             """from pathlib import Path
@@ -60,6 +63,79 @@ atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"))"
             "md",
             """The learning curve is noisy between checkpoints (PPO on MuJoCo is), which is why the kept
 checkpoint is the best on the selection episodes rather than the last one.""",
+        ),
+    ],
+    "02_adversary.ipynb": [
+        (
+            "md",
+            """# Stage 2 — the Optimal Attack h
+
+The learned adversary of Zhang et al. (2021): PPO in the SA-MDP, whose observation is the victim's
+normalized observation x, whose action a ∈ [−1, 1]^d becomes the perturbation δ = ε·clip(a, −1, 1),
+and whose reward is −r. The victim is frozen and runs batched inside the environment.
+
+A small scan (`adversary.scan` in params.yaml) trains several runs; each keeps its best checkpoint on
+the `seeds.adversary_selection` episodes and the strongest run is kept. The table at the end is
+measured on the 50 `seeds.evaluation` episodes: clean, uniform noise in the same ε-ball (a control),
+and the Optimal Attack.
+
+Artefacts (`data/<task>/adversary/`): `model.zip` (SB3 PPO, input x, action Box(−1, 1, d)),
+`metrics.json`, `curve.csv`, `curve.png`.""",
+        ),
+        (
+            "parameters",
+            "\n".join(
+                [
+                    'task = "Hopper-v5"',
+                    'params_path = "params.yaml"',
+                    "victim_dir = None  # default: data/<task>/victim",
+                    "out_dir = None  # default: data/<task>/adversary",
+                ]
+            ),
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+import seaborn as sns
+
+from ssmdp.adversary_training import train_adversary
+from ssmdp.config import load_params
+from ssmdp.io import atomic_save
+
+params = load_params(params_path)
+victim_dir = Path(victim_dir or f"data/{task}/victim")
+out = Path(out_dir or f"data/{task}/adversary")
+print("epsilon =", params.epsilon[task])
+print(params.adversary.model_dump())""",
+        ),
+        ("code", "metrics = train_adversary(task, params, victim_dir, out)"),
+        (
+            "code",
+            """pd.DataFrame(
+    {k: metrics[k] for k in ("none", "random_attack", "optimal_attack")}
+).T[["mean", "std", "attack_rate", "episodes"]]""",
+        ),
+        ("code", 'pd.DataFrame(metrics["scan"]).set_index("run")'),
+        (
+            "code",
+            """curve = pd.read_csv(out / "curve.csv")
+fig, ax = plt.subplots(figsize=(6, 3.5))
+sns.lineplot(data=curve, x="timesteps", y="return_mean", hue="run", marker="o", ax=ax, palette="tab10")
+ax.axhline(metrics["none"]["mean"], ls=":", c="k", label="clean (evaluation)")
+ax.axhline(metrics["optimal_attack"]["mean"], ls="--", c="r", label="kept attack (evaluation)")
+ax.set(title=f"{task}: victim return under h (selection episodes)", xlabel="adversary env steps",
+       ylabel="victim return")
+ax.legend(fontsize=8)
+fig.tight_layout()
+atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+        ),
+        (
+            "md",
+            """Lower is stronger. The random attack at the same ε is the control: if it hurt nearly as much
+as h, the victim would simply be fragile rather than attacked.""",
         ),
     ],
 }

@@ -1,0 +1,112 @@
+"""Training the Optimal Attack h: SB3 PPO in the SA-MDP against a frozen victim, with a small scan.
+
+Each scan run keeps its best checkpoint on the ``seeds.adversary_selection`` episodes (the victim's
+mean return under the attack, lower is better); the run whose best is lowest is kept. The reported
+numbers are then measured on ``seeds.evaluation`` episodes, which took no part in any choice.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+import torch
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
+
+from ssmdp.attacks import OptimalAttack, RandomAttack
+from ssmdp.config import Params, episode_seeds
+from ssmdp.envs import check_task
+from ssmdp.io import atomic_save, write_json
+from ssmdp.mdp import SAMDP
+from ssmdp.ppo import SelectBest, build_ppo
+from ssmdp.rollout import rollout
+from ssmdp.victim import SB3Actor, Victim
+
+MODEL_FILE = "model.zip"
+
+
+def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: str | Path) -> dict:
+    """Train h for the victim in ``victim_dir``; write ``model.zip``, ``metrics.json`` and
+    ``curve.csv`` (every scan run's selection curve) to ``out_dir``. Returns the metrics."""
+    check_task(task)
+    torch.set_num_threads(params.torch_threads)
+    s = params.adversary
+    eps = params.epsilon[task]
+    victim = Victim.load(victim_dir, task)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    selection_seeds = episode_seeds(params.seeds.adversary_selection, s.selection_episodes)
+
+    def attack_of(model) -> OptimalAttack:
+        return OptimalAttack(SB3Actor(model.policy), eps, victim.obs_dim)
+
+    def evaluate(model) -> dict:
+        res = rollout(victim, task, selection_seeds, adversary=attack_of(model), n_envs=params.rollout_envs)
+        summary = res.summary()
+        return {"score": summary["mean"], "return_mean": summary["mean"], "return_std": summary["std"]}
+
+    runs, curves = [], []
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(dir=out_dir, prefix=".scan-") as scratch:
+        for i, (override, ppo) in enumerate(zip(s.scan, s.scan_settings(), strict=True)):
+            print(f"[scan] run {i}: {override}", flush=True)
+            # Rewards (−r) are normalized for PPO's sake; the observation x is already normalized.
+            venv = VecNormalize(
+                SAMDP(make_vec_env(task, n_envs=ppo.n_envs, seed=params.seeds.train), victim, eps),
+                norm_obs=False,
+                norm_reward=True,
+                gamma=ppo.gamma,
+            )
+            model = build_ppo(ppo, venv, seed=params.seeds.train)
+            run_path = Path(scratch) / f"run{i}.zip"
+            select = SelectBest(s.eval_every, evaluate, lambda m, p=run_path: m.save(p))
+            run_t0 = time.perf_counter()
+            model.learn(total_timesteps=s.timesteps[task], callback=select)
+            venv.close()
+            runs.append(
+                {
+                    "run": i,
+                    **override,
+                    "best_selection_return": select.selection.best_score,
+                    "best_timesteps": select.selection.best_step,
+                    "timesteps": int(model.num_timesteps),
+                    "wall_seconds": time.perf_counter() - run_t0,
+                }
+            )
+            curves.append(pd.DataFrame(select.selection.curve).assign(run=i))
+        kept = min(runs, key=lambda r: r["best_selection_return"])["run"]
+        atomic_save(out_dir / MODEL_FILE, lambda p: shutil.copyfile(Path(scratch) / f"run{kept}.zip", p))
+    wall = time.perf_counter() - t0
+    curve = pd.concat(curves, ignore_index=True)
+    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+
+    # Write the ε first: OptimalAttack.load refuses an adversary whose ε is not recorded.
+    metrics = {"task": task, "epsilon": eps}
+    write_json(out_dir / "metrics.json", metrics)
+    attack = OptimalAttack.load(out_dir, eps, victim.obs_dim)
+    seeds = episode_seeds(params.seeds.evaluation, s.final_episodes)
+    n = params.rollout_envs
+    clean = rollout(victim, task, seeds, n_envs=n).summary()
+    noise = rollout(
+        victim, task, seeds, adversary=RandomAttack(eps, seed=params.seeds.train), n_envs=n
+    ).summary()
+    optimal = rollout(victim, task, seeds, adversary=attack, n_envs=n).summary()
+    metrics.update(
+        {
+            "episodes": s.final_episodes,
+            "episode_seeds": "seeds.evaluation",
+            "none": clean,
+            "random_attack": noise,
+            "optimal_attack": optimal,
+            "scan": runs,
+            "kept_run": kept,
+            "timesteps": sum(r["timesteps"] for r in runs),
+            "wall_seconds": wall,
+        }
+    )
+    write_json(out_dir / "metrics.json", metrics)
+    return metrics

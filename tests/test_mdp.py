@@ -1,0 +1,92 @@
+"""The SA-MDP and SS-MDP: reward is exactly −r (− λ·g), and the victim really sees the perturbed x."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import TASK
+from stable_baselines3.common.env_util import make_vec_env
+
+from ssmdp.mdp import SAMDP
+from ssmdp.ss_mdp import SSMDP
+
+
+class Spy:
+    """Wraps the victim and records every x it acts on."""
+
+    def __init__(self, victim):
+        self.victim, self.seen = victim, []
+        self.obs_dim, self.normalizer = victim.obs_dim, victim.normalizer
+
+    def normalize(self, obs):
+        return self.victim.normalize(obs)
+
+    def act(self, x):
+        self.seen.append(x.copy())
+        return self.victim.act(x)
+
+
+def _twin(n=2, seed=3):
+    """Two copies of the same seeded raw task: one to wrap, one to replay the victim's actions in."""
+    return make_vec_env(TASK, n_envs=n, seed=seed), make_vec_env(TASK, n_envs=n, seed=seed)
+
+
+def test_samdp_reward_is_minus_r_and_victim_sees_x_plus_eps_a(victim):
+    eps = 0.075
+    wrapped, replay = _twin()
+    spy = Spy(victim)
+    env = SAMDP(wrapped, spy, eps)
+    assert env.action_space.shape == (11,) and env.observation_space.shape == (11,)
+    x = env.reset()
+    np.testing.assert_allclose(x, victim.normalize(replay.reset()), rtol=1e-6)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        a = rng.uniform(-3, 3, size=(2, 11)).astype(np.float32)  # out of the box on purpose: clipped
+        x_next, reward, done, _ = env.step(a)
+        seen = spy.seen[-1]
+        np.testing.assert_allclose(seen, x + eps * np.clip(a, -1, 1), rtol=1e-6, atol=1e-7)
+        assert np.abs(seen - x).max() <= eps + 1e-6
+        _, r, d, _ = replay.step(victim.act(seen))
+        np.testing.assert_allclose(reward, -r, rtol=1e-6)
+        np.testing.assert_array_equal(done, d)
+        x = x_next
+
+
+def test_samdp_refuses_bad_input(victim):
+    with pytest.raises(ValueError, match="epsilon must be > 0"):
+        SAMDP(make_vec_env(TASK, n_envs=1), victim, 0.0)
+    with pytest.raises(ValueError, match="victim expects"):
+        SAMDP(make_vec_env("HalfCheetah-v5", n_envs=1), victim, 0.1)
+
+
+class Fixed:
+    epsilon = 0.1
+
+    def perturb(self, x):
+        return np.full_like(x, 0.1)
+
+
+@pytest.mark.parametrize("cost", [0.0, 0.5])
+def test_ssmdp_reward_is_minus_r_minus_lambda_g(victim, cost):
+    wrapped, replay = _twin()
+    spy = Spy(victim)
+    env = SSMDP(wrapped, spy, Fixed(), attack_cost=cost)
+    x = env.reset()
+    replay.reset()
+    for t in range(30):
+        g = np.array([t % 2, 1])
+        x_next, reward, _, _ = env.step(g)
+        np.testing.assert_allclose(spy.seen[-1], x + g[:, None] * 0.1, rtol=1e-6)
+        _, r, _, _ = replay.step(victim.act(spy.seen[-1]))
+        np.testing.assert_allclose(reward, -r - cost * g, rtol=1e-6)
+        x = x_next
+
+
+def test_ssmdp_spaces(victim):
+    env = SSMDP(make_vec_env(TASK, n_envs=1), victim, Fixed())
+    assert env.action_space.n == 2 and env.observation_space.shape == (11,)
+    shown = SSMDP(make_vec_env(TASK, n_envs=1), victim, Fixed(), show_delta=True)
+    assert shown.observation_space.shape == (22,)
+    np.testing.assert_allclose(shown.reset()[:, 11:], 0.1)
+    with pytest.raises(ValueError, match="attack_cost"):
+        SSMDP(make_vec_env(TASK, n_envs=1), victim, Fixed(), attack_cost=-1)
