@@ -29,6 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ssmdp.attacks import OptimalAttack
 from ssmdp.envs import make_env
 from ssmdp.victim import CheckpointError, ObsNormalizer, Victim
 
@@ -393,40 +394,6 @@ class AtlaMLP(nn.Module):
         return net.eval()
 
 
-class AtlaAdversary:
-    """An OptimalAttack over the ATLA adversary network: ``δ = ε · clip(mean(x), −1, 1)``.
-
-    Zhang et al.'s "optimal attack" learns a policy over perturbations; its deterministic action
-    is the hardtanh of the network's mean, scaled to the ℓ∞ ball of radius ``epsilon``. This is
-    the :class:`ssmdp.rollout.Adversary` interface; ``‖δ‖∞ ≤ epsilon`` holds exactly, in float32.
-    """
-
-    def __init__(self, network: AtlaMLP, epsilon: float):
-        epsilon = float(epsilon)
-        if not np.isfinite(epsilon) or epsilon <= 0:
-            raise CheckpointError(f"epsilon must be a positive number, got {epsilon}")
-        if network.in_dim != network.out_dim:
-            raise CheckpointError(
-                f"an adversary must map observations to perturbations of the same size, "
-                f"got {network.in_dim} → {network.out_dim}"
-            )
-        self.network = network.eval()
-        self.epsilon = epsilon
-        self.obs_dim = network.in_dim
-        eps32 = np.float32(epsilon)
-        # float32(ε) may round up past ε; step down one ulp so the bound holds against ε itself.
-        self._eps32 = eps32 if float(eps32) <= epsilon else np.nextafter(eps32, np.float32(0))
-
-    @torch.no_grad()
-    def perturb(self, x: np.ndarray) -> np.ndarray:
-        """Batched normalized observations ``(n, obs_dim)`` → perturbations ``δ``, same shape."""
-        x = np.asarray(x, dtype=np.float32)
-        if x.ndim != 2 or x.shape[1] != self.obs_dim:
-            raise ValueError(f"x must have shape (n, {self.obs_dim}), got {x.shape}")
-        direction = torch.clamp(self.network(torch.as_tensor(x)), -1.0, 1.0).numpy()
-        return (self._eps32 * direction).astype(np.float32)
-
-
 # ---------------------------------------------------------------------------------------------
 # Checkpoints
 # ---------------------------------------------------------------------------------------------
@@ -519,7 +486,7 @@ def load_atla_victim(path: str | Path, task: str) -> Victim:
     return _victim_from(read_atla_checkpoint(path), path, task)
 
 
-def load_atla_attack(path: str | Path, task: str, epsilon: float) -> tuple[Victim, AtlaAdversary]:
+def load_atla_attack(path: str | Path, task: str, epsilon: float) -> tuple[Victim, OptimalAttack]:
     """A released ATLA attack (``attack-ppo-*.model``): the victim it was trained against, and it.
 
     The victim is the one embedded in the attack file (its ``policy_model`` and ``envs``), which
@@ -544,4 +511,5 @@ def load_atla_attack(path: str | Path, task: str, epsilon: float) -> tuple[Victi
             f"{path}: the adversary maps {network.in_dim} → {network.out_dim}, "
             f"the victim observes {victim.obs_dim}"
         )
-    return victim, AtlaAdversary(network, epsilon)
+    # Their attack is δ = ε · hardtanh(mean): exactly the project's OptimalAttack over their network.
+    return victim, OptimalAttack(network, epsilon, network.in_dim)

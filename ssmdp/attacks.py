@@ -16,9 +16,15 @@ from torch import nn
 
 def _check_epsilon(epsilon: float) -> float:
     epsilon = float(epsilon)
-    if not epsilon > 0:
+    if not (np.isfinite(epsilon) and epsilon > 0):
         raise ValueError(f"epsilon must be > 0, got {epsilon}")
     return epsilon
+
+
+def float32_budget(epsilon: float) -> np.float32:
+    """The largest float32 not above ``epsilon``: ``float32(0.075)`` rounds *up*, past the budget."""
+    eps32 = np.float32(epsilon)
+    return eps32 if float(eps32) <= epsilon else np.nextafter(eps32, np.float32(0))
 
 
 class OptimalAttack:
@@ -33,6 +39,7 @@ class OptimalAttack:
     def __init__(self, actor: nn.Module, epsilon: float, obs_dim: int):
         self.actor = actor.eval()
         self.epsilon = _check_epsilon(epsilon)
+        self._eps32 = float32_budget(self.epsilon)
         self.obs_dim = int(obs_dim)
 
     @torch.no_grad()
@@ -41,7 +48,7 @@ class OptimalAttack:
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
             raise ValueError(f"x must have shape (n, {self.obs_dim}), got {x.shape}")
         mean = self.actor(torch.as_tensor(x)).numpy()
-        return (self.epsilon * np.clip(mean, -1.0, 1.0)).astype(np.float32)
+        return self._eps32 * np.clip(mean, -1.0, 1.0, dtype=np.float32)
 
     @classmethod
     def load(cls, directory: str | Path, epsilon: float, obs_dim: int) -> OptimalAttack:
@@ -85,8 +92,9 @@ class RandomAttack:
 
     def __init__(self, epsilon: float, seed: int):
         self.epsilon = _check_epsilon(epsilon)
+        self._eps32 = float32_budget(self.epsilon)
         self.rng = np.random.default_rng(seed)
 
     def perturb(self, x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, dtype=np.float32)
-        return self.rng.uniform(-self.epsilon, self.epsilon, size=x.shape).astype(np.float32)
+        shape = np.shape(x)
+        return self._eps32 * self.rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)

@@ -17,13 +17,13 @@ import pytest
 import torch
 
 from ssmdp.atla import (
-    AtlaAdversary,
     ForeignObject,
     load_atla_attack,
     load_atla_victim,
     safe_pickle,
     safe_torch_load,
 )
+from ssmdp.attacks import OptimalAttack
 from ssmdp.victim import CheckpointError, Victim
 
 # Stand-ins for their code base: pickled under a module name that no longer exists at load time.
@@ -178,7 +178,7 @@ def test_attack_embeds_its_victim_and_perturbs_within_epsilon(tmp_path, fake_mod
     path = _save(ckpt, tmp_path / "attack-ppo-hopper.model")
     victim, adversary = load_atla_attack(path, "Hopper-v5", epsilon=0.075)
 
-    assert isinstance(adversary, AtlaAdversary) and adversary.epsilon == 0.075
+    assert isinstance(adversary, OptimalAttack) and adversary.epsilon == 0.075
     x = np.random.default_rng(2).normal(0, 2, (128, 11)).astype(np.float32)
     np.testing.assert_allclose(victim.act(x), np.clip(_mlp(ckpt["policy_model"], x), -1, 1), atol=1e-5)
 

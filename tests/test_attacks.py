@@ -35,7 +35,7 @@ finite = st.floats(-1e6, 1e6, allow_nan=False, width=32)
 def test_optimal_attack_is_bounded(x, eps):
     delta = OptimalAttack(_Wild(), eps, 11).perturb(x)
     assert delta.shape == x.shape
-    assert np.abs(delta).max() <= np.float32(eps)
+    assert np.abs(delta).max() <= eps
 
 
 @settings(max_examples=30, deadline=None)
@@ -46,7 +46,7 @@ def test_optimal_attack_is_bounded(x, eps):
 )
 def test_random_attack_is_bounded(x, eps, seed):
     delta = RandomAttack(eps, seed).perturb(x)
-    assert delta.shape == x.shape and np.abs(delta).max() <= np.float32(eps)
+    assert delta.shape == x.shape and np.abs(delta).max() <= eps
 
 
 def test_optimal_attack_is_eps_times_clipped_mean():

@@ -90,3 +90,40 @@ def test_ssmdp_spaces(victim):
     np.testing.assert_allclose(shown.reset()[:, 11:], 0.1)
     with pytest.raises(ValueError, match="attack_cost"):
         SSMDP(make_vec_env(TASK, n_envs=1), victim, Fixed(), attack_cost=-1)
+
+
+class _Push:
+    """A deterministic adversary that changes what the untrained victim does."""
+
+    epsilon = 0.3
+
+    def perturb(self, x):
+        return np.where(x > 0, -0.3, 0.3).astype(np.float32)
+
+
+def _first_episode_return(env, g: int) -> tuple[float, int]:
+    env.reset()
+    total, steps = 0.0, 0
+    while True:
+        _, reward, done, _ = env.step(np.array([g]))
+        total, steps = total - float(reward[0]), steps + 1
+        if done[0]:
+            return total, steps
+
+
+@pytest.mark.parametrize("g", [0, 1])
+def test_ssmdp_constant_gate_reproduces_clean_and_full_time_episodes(victim, g):
+    """Lemma 1's MDP with g ≡ 1 is the Optimal Attack's episode, with g ≡ 0 the clean one."""
+    from ssmdp.gates import Always, Never
+    from ssmdp.rollout import rollout
+
+    seed = 11  # SB3 seeds env 0 of make_vec_env(seed=s) with s, as rollout seeds its episode
+    env = SSMDP(make_vec_env(TASK, n_envs=1, seed=seed), victim, _Push())
+    total, steps = _first_episode_return(env, g)
+    gate = Always() if g else Never()
+    res = rollout(victim, TASK, [seed], adversary=_Push(), gate=gate, n_envs=1)
+    assert steps == res.lengths[0]
+    assert total == pytest.approx(res.returns[0], rel=1e-6)
+    assert res.attack_rates[0] == g
+    other = rollout(victim, TASK, [seed], adversary=_Push(), gate=Never() if g else Always(), n_envs=1)
+    assert other.returns[0] != pytest.approx(res.returns[0], rel=1e-3), "the adversary must matter here"

@@ -1,0 +1,118 @@
+"""Training the Optimal Frame Attack's gate: SB3 PPO (Discrete(2)) in the SS-MDP of Lemma 1.
+
+With λ = 0 the gate that always attacks *is* the Optimal Attack, so a good gate can only be
+stronger. Training therefore starts next to it — the last layer's bias puts P(g = 1) at
+``gate.init_attack_prob`` — and the checkpoint kept is the best on the ``seeds.gate_selection``
+episodes, the untrained start (≈ OA) included.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
+
+from ssmdp.attacks import OptimalAttack
+from ssmdp.config import Params, episode_seeds
+from ssmdp.envs import check_task
+from ssmdp.gates import LearnedGate
+from ssmdp.io import atomic_save, write_json
+from ssmdp.ppo import SelectBest, build_ppo
+from ssmdp.rollout import rollout
+from ssmdp.ss_mdp import SSMDP
+from ssmdp.victim import Victim
+
+MODEL_FILE = "model.zip"
+
+
+def bias_towards_attack(policy: torch.nn.Module, attack_prob: float) -> None:
+    """Set the gate's last layer so that, at the start, it attacks with probability ``attack_prob``.
+
+    SB3 initialises the action head with tiny weights (orthogonal, gain 0.01), so the logits are
+    ≈ the bias and the policy is ≈ the same at every x.
+    """
+    with torch.no_grad():
+        head = policy.action_net
+        head.bias.zero_()
+        head.bias[1] = float(np.log(attack_prob / (1.0 - attack_prob)))
+
+
+class _SelectFromStart(SelectBest):
+    """Also score the untrained gate, so the kept checkpoint is never worse than the start (≈ OA)."""
+
+    def _on_training_start(self) -> None:
+        self.check()
+
+
+def train_gate(
+    task: str, params: Params, victim_dir: str | Path, adversary_dir: str | Path, out_dir: str | Path
+) -> dict:
+    """Train the gate; write ``model.zip``, ``metrics.json`` and ``curve.csv`` to ``out_dir``."""
+    check_task(task)
+    torch.set_num_threads(params.torch_threads)
+    s = params.gate
+    eps = params.epsilon[task]
+    victim = Victim.load(victim_dir, task)
+    adversary = OptimalAttack.load(adversary_dir, eps, victim.obs_dim)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seeds = episode_seeds(params.seeds.gate_selection, s.selection_episodes)
+    seed = params.seeds.train
+
+    venv = VecNormalize(
+        SSMDP(
+            make_vec_env(task, n_envs=s.ppo.n_envs, seed=seed), victim, adversary, s.attack_cost, s.show_delta
+        ),
+        norm_obs=False,
+        norm_reward=True,
+        gamma=s.ppo.gamma,
+    )
+    model = build_ppo(s.ppo, venv, seed=seed)
+    bias_towards_attack(model.policy, s.init_attack_prob)
+
+    def evaluate(m) -> dict:
+        gate = LearnedGate(m.policy, s.show_delta)
+        res = rollout(victim, task, seeds, adversary=adversary, gate=gate, n_envs=params.rollout_envs)
+        summary = res.summary()
+        # The selection score is the gate's objective: the return, minus λ per attacked step.
+        cost = s.attack_cost * float((res.attacked_steps).mean())
+        return {
+            "score": summary["mean"] + cost,
+            "return_mean": summary["mean"],
+            "return_std": summary["std"],
+            "attack_rate": summary["attack_rate"],
+        }
+
+    select = _SelectFromStart(s.eval_every, evaluate, lambda m: atomic_save(out_dir / MODEL_FILE, m.save))
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=s.timesteps[task], callback=select)
+    wall = time.perf_counter() - t0
+    venv.close()
+    curve = pd.DataFrame(select.selection.curve)
+    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+
+    kept = curve.loc[curve["timesteps"] == select.selection.best_step].iloc[0]
+    metrics = {
+        "task": task,
+        "epsilon": eps,
+        "attack_cost": s.attack_cost,
+        "show_delta": s.show_delta,
+        "selection": {
+            "mean": float(kept["return_mean"]),
+            "std": float(kept["return_std"]),
+            "attack_rate": float(kept["attack_rate"]),
+            "episodes": s.selection_episodes,
+            "episode_seeds": "seeds.gate_selection",
+        },
+        "start_selection_return": float(curve["return_mean"].iloc[0]),
+        "best_timesteps": select.selection.best_step,
+        "timesteps": int(model.num_timesteps),
+        "wall_seconds": wall,
+    }
+    write_json(out_dir / "metrics.json", metrics)
+    return metrics
