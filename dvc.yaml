@@ -1,6 +1,6 @@
 # The ssmdp pipeline. Each stage executes one notebook with papermill; its deps are exactly the
 # files it reads and the ssmdp modules it imports, its params exactly the keys it uses. Executed
-# notebooks are outs (the readable record), never deps. All outs are committed to git (cache: false).
+# notebooks (executed/) are outs, the readable record, and never deps. All outs are committed to git (cache: false).
 # ssmdp/config.py is deliberately no dep: it holds no defaults, only checks, so every value a stage
 # uses is a params.yaml key listed under its params:, and a new check cannot change a result.
 stages:
@@ -8,8 +8,8 @@ stages:
     foreach: ${tasks}
     do:
       cmd: >-
-        mkdir -p data/${item}/notebooks &&
-        papermill notebooks/01_victim.ipynb data/${item}/notebooks/01_victim.ipynb
+        mkdir -p executed/${item} &&
+        papermill notebooks/01_victim.ipynb executed/${item}/01_victim.ipynb
         -k python3 --log-output --no-progress-bar -p task ${item}
       deps:
         - notebooks/01_victim.ipynb
@@ -38,7 +38,7 @@ stages:
             cache: false
         - data/${item}/victim/curve.png:
             cache: false
-        - data/${item}/notebooks/01_victim.ipynb:
+        - executed/${item}/01_victim.ipynb:
             cache: false
       metrics:
         - data/${item}/victim/metrics.json:
@@ -53,8 +53,8 @@ stages:
     foreach: ${tasks}
     do:
       cmd: >-
-        mkdir -p data/${item}/notebooks &&
-        papermill notebooks/02_adversary.ipynb data/${item}/notebooks/02_adversary.ipynb
+        mkdir -p executed/${item} &&
+        papermill notebooks/02_adversary.ipynb executed/${item}/02_adversary.ipynb
         -k python3 --log-output --no-progress-bar -p task ${item}
       deps:
         - notebooks/02_adversary.ipynb
@@ -86,7 +86,7 @@ stages:
             cache: false
         - data/${item}/adversary/curve.png:
             cache: false
-        - data/${item}/notebooks/02_adversary.ipynb:
+        - executed/${item}/02_adversary.ipynb:
             cache: false
       metrics:
         - data/${item}/adversary/metrics.json:
@@ -96,3 +96,204 @@ stages:
             cache: false
             x: timesteps
             y: return_mean
+
+  sarsa:
+    foreach: ${tasks}
+    do:
+      cmd: >-
+        mkdir -p executed/${item} &&
+        papermill notebooks/03_robust_sarsa.ipynb executed/${item}/03_robust_sarsa.ipynb
+        -k python3 --log-output --no-progress-bar -p task ${item}
+      deps:
+        - notebooks/03_robust_sarsa.ipynb
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/vecnormalize.pkl
+        - ssmdp/envs.py
+        - ssmdp/io.py
+        - ssmdp/rollout.py
+        - ssmdp/sarsa.py
+        - ssmdp/sarsa_training.py
+        - ssmdp/victim.py
+      params:
+        - seeds.train
+        - seeds.sarsa
+        - rollout_envs
+        - torch_threads
+        - sarsa
+      outs:
+        - data/${item}/sarsa/q.pt:
+            cache: false
+        - data/${item}/sarsa/fit.png:
+            cache: false
+        - executed/${item}/03_robust_sarsa.ipynb:
+            cache: false
+      metrics:
+        - data/${item}/sarsa/metrics.json:
+            cache: false
+
+  tentative:
+    foreach: ${tasks}
+    do:
+      cmd: >-
+        mkdir -p executed/${item} &&
+        papermill notebooks/04_tentative.ipynb executed/${item}/04_tentative.ipynb
+        -k python3 --log-output --no-progress-bar -p task ${item}
+      deps:
+        - notebooks/04_tentative.ipynb
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/metrics.json
+        - data/${item}/sarsa/q.pt
+        - ssmdp/attacks.py
+        - ssmdp/envs.py
+        - ssmdp/gates.py
+        - ssmdp/io.py
+        - ssmdp/rollout.py
+        - ssmdp/sarsa.py
+        - ssmdp/tentative.py
+        - ssmdp/victim.py
+      params:
+        - epsilon.${item}
+        - seeds.search
+        - rollout_envs
+        - torch_threads
+        - tentative
+      outs:
+        - data/${item}/tentative/beta.json:
+            cache: false
+        - data/${item}/tentative/sweep.png:
+            cache: false
+        - executed/${item}/04_tentative.ipynb:
+            cache: false
+      plots:
+        - data/${item}/tentative/sweep.csv:
+            cache: false
+            x: attack_rate
+            y: return_mean
+
+  gate:
+    foreach: ${tasks}
+    do:
+      cmd: >-
+        mkdir -p executed/${item} &&
+        papermill notebooks/05_gate.ipynb executed/${item}/05_gate.ipynb
+        -k python3 --log-output --no-progress-bar -p task ${item}
+      deps:
+        - notebooks/05_gate.ipynb
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/metrics.json
+        - ssmdp/attacks.py
+        - ssmdp/envs.py
+        - ssmdp/gate_training.py
+        - ssmdp/gates.py
+        - ssmdp/io.py
+        - ssmdp/mdp.py
+        - ssmdp/ppo.py
+        - ssmdp/rollout.py
+        - ssmdp/ss_mdp.py
+        - ssmdp/victim.py
+      params:
+        - epsilon.${item}
+        - seeds.train
+        - seeds.gate_selection
+        - rollout_envs
+        - torch_threads
+        - gate.ppo
+        - gate.attack_cost
+        - gate.show_delta
+        - gate.init_attack_prob
+        - gate.eval_every
+        - gate.selection_episodes
+        - gate.timesteps.${item}
+      outs:
+        - data/${item}/gate/model.zip:
+            cache: false
+        - data/${item}/gate/curve.png:
+            cache: false
+        - executed/${item}/05_gate.ipynb:
+            cache: false
+      metrics:
+        - data/${item}/gate/metrics.json:
+            cache: false
+      plots:
+        - data/${item}/gate/curve.csv:
+            cache: false
+            x: timesteps
+            y: return_mean
+
+  evaluate:
+    foreach: ${tasks}
+    do:
+      cmd: >-
+        mkdir -p executed/${item} &&
+        papermill notebooks/06_evaluate.ipynb executed/${item}/06_evaluate.ipynb
+        -k python3 --log-output --no-progress-bar -p task ${item}
+      deps:
+        - notebooks/06_evaluate.ipynb
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/metrics.json
+        - data/${item}/sarsa/q.pt
+        - data/${item}/tentative/beta.json
+        - data/${item}/gate/model.zip
+        - ssmdp/attacks.py
+        - ssmdp/envs.py
+        - ssmdp/evaluate.py
+        - ssmdp/gates.py
+        - ssmdp/io.py
+        - ssmdp/rollout.py
+        - ssmdp/sarsa.py
+        - ssmdp/victim.py
+      params:
+        - epsilon.${item}
+        - seeds.evaluation
+        - rollout_envs
+        - torch_threads
+        - gate.show_delta
+        - evaluate
+      outs:
+        - data/${item}/evaluate/episodes.csv:
+            cache: false
+        - data/${item}/evaluate/returns.png:
+            cache: false
+        - executed/${item}/06_evaluate.ipynb:
+            cache: false
+      metrics:
+        - data/${item}/evaluate/summary.json:
+            cache: false
+
+  report:
+    cmd: >-
+      papermill notebooks/07_report.ipynb executed/07_report.ipynb
+      -k python3 --log-output --no-progress-bar
+    deps:
+      - notebooks/07_report.ipynb
+      - references/paper_table1.csv
+      - ssmdp/io.py
+      - ssmdp/report.py
+      # The report reads data/<task>/evaluate/summary.json and data/<task>/tentative/sweep.csv
+      # of every task. DVC cannot list per-task files of a task list, so the dep is data/ as a
+      # whole; executed notebooks live in executed/, outside it, and every file under
+      # data/<task>/ is upstream of that task's summary, so the report reruns exactly when one of
+      # its inputs can have changed.
+      - data
+    params:
+      - tasks
+      - epsilon
+      - report
+    outs:
+      - results/table1.md:
+          cache: false
+      - results/table1.csv:
+          cache: false
+      - results/fig2.png:
+          cache: false
+      - executed/07_report.ipynb:
+          cache: false
+    metrics:
+      - results/metrics.json:
+          cache: false

@@ -47,7 +47,7 @@ victim:
     net_arch: [64, 64]
     activation: tanh
   clip_obs: 10.0            # VecNormalize clip, observations and rewards
-  eval_every: 100000        # env steps between selection evaluations
+  eval_every: 200000        # env steps between selection evaluations
   selection_episodes: 10    # seeds.victim_selection episodes per selection evaluation
   final_episodes: 50        # seeds.evaluation episodes for the reported natural return
   timesteps:
@@ -87,3 +87,21 @@ adversary:
     HalfCheetah-v5: 1000000
     Walker2d-v5: 1000000
     Ant-v5: 2000000
+
+# Robust Sarsa (Zhang et al. 2020): Q'(x, a) of the victim, the Tentative Frame Attack's critic.
+# Fitted on the victim's own unattacked transitions (seeds.sarsa episodes) with the Sarsa target
+# r + gamma * Q'_target(x', pi(x')) * (1 - terminal), plus weight * the IBP bound of the largest
+# squared change of Q' over an L-inf ball of `radius` around the action (actions live in [-1, 1]);
+# the radius ramps up linearly from 0 over the first `ramp_fraction` of the iterations.
+sarsa:
+  hidden: [128, 128]        # ReLU MLP on concat(x, a)
+  learning_rate: 1.0e-3     # Adam; targets are scaled to order 1 (Q / (mean|r| / (1 - gamma)))
+  batch_size: 512
+  iterations: 20000         # gradient steps (a few minutes of one CPU core)
+  gamma: 0.99
+  target_update: 200        # gradient steps between hard copies into the target network
+  radius: 0.05              # final L-inf radius around the action
+  ramp_fraction: 0.5
+  weight: 0.1               # lambda of the robustness regularizer (0 = plain Sarsa)
+  train_episodes: 50        # seeds.sarsa, seeds.sarsa + 1, ... : the episodes Q' is fitted on
+  heldout_episodes: 10      # the next episodes: Q' checked against their measured returns-to-go

@@ -25,6 +25,7 @@ SEED_SPAN = 100_000
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
 PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegativeFloat = Annotated[float, Field(ge=0)]
 UnitOpen = Annotated[float, Field(gt=0, lt=1)]
 
 
@@ -115,6 +116,37 @@ class AdversarySettings(_Strict):
         return self
 
 
+class SarsaSettings(_Strict):
+    """Robust Sarsa (Zhang et al. 2020): Q′(x, a) of the victim, fitted on its own transitions."""
+
+    hidden: list[PositiveInt] = Field(min_length=1)  # ReLU layer widths of the Q′ network
+    learning_rate: PositiveFloat  # Adam
+    batch_size: PositiveInt
+    iterations: PositiveInt  # gradient steps
+    gamma: UnitOpen
+    target_update: PositiveInt  # gradient steps between refreshes of the target network
+    radius: NonNegativeFloat  # final L∞ radius ρ of the ball around the action a (action units)
+    ramp_fraction: Annotated[float, Field(gt=0, le=1)]  # ρ ramps from 0 over this share of iterations
+    weight: NonNegativeFloat  # λ of the robustness regularizer; 0 is plain Sarsa
+    train_episodes: PositiveInt  # seeds.sarsa episodes Q′ is fitted on
+    heldout_episodes: PositiveInt  # the episodes after those, for checking Q′ against measured returns
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SarsaSettings:
+        if self.target_update > self.iterations:
+            raise ValueError(
+                f"target_update={self.target_update} exceeds iterations={self.iterations}: "
+                "the target network would never be refreshed"
+            )
+        total = self.train_episodes + self.heldout_episodes
+        if total > SEED_SPAN:
+            raise ValueError(
+                f"train_episodes + heldout_episodes = {total} exceeds {SEED_SPAN}, "
+                "the episodes one seed base has"
+            )
+        return self
+
+
 class Params(_Strict):
     """The whole of ``params.yaml``."""
 
@@ -125,6 +157,7 @@ class Params(_Strict):
     torch_threads: PositiveInt  # CPU threads of torch in every stage (results depend on it, slightly)
     victim: VictimSettings
     adversary: AdversarySettings
+    sarsa: SarsaSettings
 
     @model_validator(mode="after")
     def _tasks_known_and_covered(self) -> Params:

@@ -25,11 +25,3 @@ def make_rollout_envs(task: str, n: int) -> SyncVectorEnv:
     check_task(task)
     return SyncVectorEnv([lambda: make_env(task) for _ in range(n)], autoreset_mode=AutoresetMode.DISABLED)
 
-
-def spaces(task: str) -> tuple[int, int]:
-    """``(observation size, action size)`` of ``task``."""
-    env = make_env(task)
-    try:
-        return env.observation_space.shape[0], env.action_space.shape[0]
-    finally:
-        env.close()

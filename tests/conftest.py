@@ -27,6 +27,9 @@ def tiny_params(task: str = TASK) -> dict:
         raw[stage]["ppo"].update(tiny_ppo)
         raw[stage].update(eval_every=128, selection_episodes=2, final_episodes=2, timesteps={task: 256})
     raw["adversary"]["scan"] = raw["adversary"]["scan"][:2]
+    raw["sarsa"].update(
+        hidden=[16, 16], batch_size=64, iterations=50, target_update=10, train_episodes=2, heldout_episodes=1
+    )
     return raw
 
 

@@ -138,6 +138,256 @@ atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"))"
 as h, the victim would simply be fragile rather than attacked.""",
         ),
     ],
+    "03_robust_sarsa.ipynb": [
+        (
+            "md",
+            """# Stage 3 — Robust Sarsa Q′
+
+Q′(x, a) estimates the victim's own action values (Zhang et al. 2020): an MLP on the normalized
+observation and the action, fitted on the victim's clean transitions (`seeds.sarsa` episodes) with
+the Sarsa target r + γ·Q′(x′, π(x′))·(1 − terminal) — each transition paired with its own successor —
+plus the robustness regularizer: the spread of Q′ over an L∞ ball around the action, bounded by
+interval bound propagation, with the ball's radius ramped up from 0.
+
+How good Q′ is, not only its loss: on held-out episodes, the correlation between Q′(x, π(x)) and the
+measured discounted return-to-go.
+
+Artefacts (`data/<task>/sarsa/`): `q.pt` (state dict + sizes), `metrics.json`.""",
+        ),
+        (
+            "parameters",
+            "\n".join(
+                [
+                    'task = "Hopper-v5"',
+                    'params_path = "params.yaml"',
+                    "victim_dir = None  # default: data/<task>/victim",
+                    "out_dir = None  # default: data/<task>/sarsa",
+                ]
+            ),
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from ssmdp.config import load_params
+from ssmdp.io import atomic_save
+from ssmdp.sarsa_training import train_sarsa
+
+params = load_params(params_path)
+out = Path(out_dir or f"data/{task}/sarsa")
+print(params.sarsa.model_dump())""",
+        ),
+        (
+            "code",
+            """result = train_sarsa(task, params, Path(victim_dir or f"data/{task}/victim"), out)
+result.metrics""",
+        ),
+        (
+            "code",
+            """history = pd.DataFrame(result.history)
+fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+history.plot(x="step", y=["td_loss", "robust_loss"], logy=True, ax=a, title="fit")
+b.scatter(result.heldout_returns, result.heldout_q, s=2, alpha=0.3)
+b.set(xlabel="measured discounted return-to-go", ylabel="Q′(x, π(x))",
+      title=f"held-out episodes: Pearson {result.metrics['quality']['pearson']:.3f}")
+fig.tight_layout()
+atomic_save(out / "fit.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+        ),
+    ],
+    "04_tentative.ipynb": [
+        (
+            "md",
+            """# Stage 4 — Tentative Frame Attack: the β sweep (Fig. 2) and β*
+
+The gate attacks when t(x) = Q′(x, π(x)) − Q′(x, π(x + δ(x))) > β. The grid is **quantiles of t on
+clean episodes** (`tentative.quantiles`), plus β = −∞ (every step: the Optimal Attack) and
+β = +∞ (never: clean). Every point is `tentative.episodes` episodes on `seeds.search`; β* is chosen by
+`tentative.rule` on these search episodes only, never on evaluation episodes.
+
+Artefacts (`data/<task>/tentative/`): `sweep.csv`, `beta.json`, `sweep.png`.""",
+        ),
+        (
+            "parameters",
+            "\n".join(
+                [
+                    'task = "Hopper-v5"',
+                    'params_path = "params.yaml"',
+                    "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/",
+                    "out_dir = None  # default: data/<task>/tentative",
+                ]
+            ),
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import seaborn as sns
+
+from ssmdp.config import load_params
+from ssmdp.io import atomic_save
+from ssmdp.tentative import search_beta
+
+params = load_params(params_path)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "tentative")
+print(params.tentative.model_dump())""",
+        ),
+        ("code", "table, choice = search_beta(task, params, data, out)\nchoice"),
+        ("code", "table"),
+        (
+            "code",
+            """finite = table[table["beta"].abs() != float("inf")]
+fig, ax = plt.subplots(figsize=(5, 3.5))
+sns.lineplot(data=finite, x="attack_rate", y="return_mean", marker="o", ax=ax, label="TFA, β grid")
+ax.axhline(choice["search_clean_return"], ls=":", c="k", label="clean (β = +∞)")
+ax.axhline(choice["search_optimal_attack_return"], ls="--", c="r", label="Optimal Attack (β = −∞)")
+ax.scatter([choice["attack_rate"]], [choice["return_mean"]], s=120, marker="*", c="gold", zorder=5,
+           edgecolor="k", label="β*")
+ax.set(title=f"{task} (search episodes)", xlabel="fraction of attacked steps", ylabel="return")
+ax.legend(fontsize=7)
+fig.tight_layout()
+atomic_save(out / "sweep.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+        ),
+    ],
+    "05_gate.ipynb": [
+        (
+            "md",
+            """# Stage 5 — Optimal Frame Attack: a PPO gate in the SS-MDP
+
+The SS-MDP of Lemma 1: the victim π and the Optimal Attack h are fixed; the gate observes x and
+chooses g ∈ {0, 1}; the victim acts on x + g·δ(x); the gate's reward is −r − λ·g (λ =
+`gate.attack_cost`, 0 in the paper). A gate that always attacks is exactly the Optimal Attack, so
+training starts there (P(g = 1) = `gate.init_attack_prob`) and keeps the best checkpoint on
+`seeds.gate_selection` episodes — the start included, so the kept gate is never weaker than the start
+on those episodes.
+
+Artefacts (`data/<task>/gate/`): `model.zip` (SB3 PPO, Discrete(2)), `metrics.json`, `curve.csv`,
+`curve.png`.""",
+        ),
+        (
+            "parameters",
+            "\n".join(
+                [
+                    'task = "Hopper-v5"',
+                    'params_path = "params.yaml"',
+                    "data_dir = None  # default: data/<task>; reads victim/ and adversary/",
+                    "out_dir = None  # default: data/<task>/gate",
+                ]
+            ),
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from ssmdp.config import load_params
+from ssmdp.gate_training import train_gate
+from ssmdp.io import atomic_save
+
+params = load_params(params_path)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "gate")
+print(params.gate.model_dump())""",
+        ),
+        ("code", 'metrics = train_gate(task, params, data / "victim", data / "adversary", out)\nmetrics'),
+        (
+            "code",
+            """curve = pd.read_csv(out / "curve.csv")
+fig, a = plt.subplots(figsize=(6, 3.5))
+a.plot(curve["timesteps"], curve["return_mean"], "o-", label="victim return")
+a.axvline(metrics["best_timesteps"], ls="--", c="gray", label="kept")
+a.set(xlabel="gate env steps", ylabel="victim return (selection episodes)", title=f"{task} gate")
+b = a.twinx()
+b.plot(curve["timesteps"], curve["attack_rate"], "s:", c="tab:red", label="attack rate")
+b.set(ylabel="attack rate", ylim=(0, 1.05))
+fig.legend(fontsize=7, loc="upper right")
+fig.tight_layout()
+atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+        ),
+    ],
+    "06_evaluate.ipynb": [
+        (
+            "md",
+            """# Stage 6 — evaluation
+
+Every method on the same `evaluate.episodes` episodes of `seeds.evaluation` — used by nothing else
+— through the one rollout loop: `none`, `optimal_attack` (h every step), `tentative_frame` (h when
+t(x) > β*), `optimal_frame` (h when the learned gate says so).
+
+Artefacts (`data/<task>/evaluate/`): `episodes.csv` (one row per method and episode),
+`summary.json` (`{method: {mean, std, attack_rate, episodes}}`), `returns.png`.""",
+        ),
+        (
+            "parameters",
+            "\n".join(
+                [
+                    'task = "Hopper-v5"',
+                    'params_path = "params.yaml"',
+                    "data_dir = None  # default: data/<task>",
+                    "out_dir = None  # default: data/<task>/evaluate",
+                ]
+            ),
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+import seaborn as sns
+
+from ssmdp.config import load_params
+from ssmdp.evaluate import evaluate_task
+from ssmdp.io import atomic_save
+
+params = load_params(params_path)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "evaluate")""",
+        ),
+        ("code", "episodes, summary = evaluate_task(task, params, data, out)\npd.DataFrame(summary).T"),
+        (
+            "code",
+            """fig, ax = plt.subplots(figsize=(6, 3.5))
+sns.boxplot(data=episodes, x="method", y="return", ax=ax)
+ax.set(title=f"{task}: return per episode", xlabel="")
+fig.tight_layout()
+atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+        ),
+    ],
+    "07_report.ipynb": [
+        (
+            "md",
+            """# Stage 7 — Table 1 and Fig. 2
+
+Across all tasks: the paper's Table 1 layout (mean ± std over the evaluation episodes, each attack
+with its attack rate, the paper's own numbers beside ours where it has the task) and Fig. 2 (return
+vs. fraction of attacked steps: the TFA β sweep on search episodes as a curve, OA / TFA at β* / OFA
+on evaluation episodes as points, the clean return as a line).
+
+Artefacts: `results/table1.md`, `results/table1.csv`, `results/fig2.png`, `results/metrics.json`.""",
+        ),
+        ("parameters", 'params_path = "params.yaml"\nresults_dir = "results"'),
+        (
+            "code",
+            """from pathlib import Path
+
+from IPython.display import Markdown, display
+
+from ssmdp.config import load_params
+from ssmdp.report import write_report
+
+params = load_params(params_path)
+table_md, fig = write_report(params, Path("data"), Path(results_dir), Path("references/paper_table1.csv"))
+display(Markdown(table_md))""",
+        ),
+        ("code", "fig"),
+    ],
 }
 
 
