@@ -26,6 +26,7 @@ stages:
         - rollout_envs
         - torch_threads
         - victim.ppo
+        - victim.overrides.${item}
         - victim.clip_obs
         - victim.eval_every
         - victim.selection_episodes

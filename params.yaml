@@ -46,13 +46,21 @@ victim:
     log_std_init: 0.0
     net_arch: [64, 64]
     activation: tanh
+  # Per task, the PPO keys that differ from `ppo` above ({} = none). HalfCheetah with the shared
+  # settings plateaued near 5,000 in 2 M steps; lower action noise and a wider network are the
+  # usual remedy for PPO there.
+  overrides:
+    Hopper-v5: {}
+    HalfCheetah-v5: {log_std_init: -1.0, net_arch: [256, 256]}
+    Walker2d-v5: {}
+    Ant-v5: {}
   clip_obs: 10.0            # VecNormalize clip, observations and rewards
   eval_every: 200000        # env steps between selection evaluations
   selection_episodes: 10    # seeds.victim_selection episodes per selection evaluation
   final_episodes: 50        # seeds.evaluation episodes for the reported natural return
   timesteps:
     Hopper-v5: 2000000
-    HalfCheetah-v5: 2000000
+    HalfCheetah-v5: 3000000
     Walker2d-v5: 3000000
     Ant-v5: 6000000
 
@@ -99,9 +107,58 @@ sarsa:
   batch_size: 512
   iterations: 20000         # gradient steps (a few minutes of one CPU core)
   gamma: 0.99
-  target_update: 200        # gradient steps between hard copies into the target network
+  target_update: 20         # gradient steps between hard copies into the target network
   radius: 0.05              # final L-inf radius around the action
   ramp_fraction: 0.5
   weight: 0.1               # lambda of the robustness regularizer (0 = plain Sarsa)
   train_episodes: 50        # seeds.sarsa, seeds.sarsa + 1, ... : the episodes Q' is fitted on
   heldout_episodes: 10      # the next episodes: Q' checked against their measured returns-to-go
+
+# Tentative Frame Attack: attack when t(x) = Q'(x, pi(x)) - Q'(x, pi(x + delta)) > beta. The grid
+# is quantiles of t on clean seeds.search episodes (plus -inf = every step and +inf = never);
+# beta* is chosen on those search episodes by `rule`: fewest_attacks_within picks the fewest
+# attacked steps among the betas whose return is within `tolerance` x (clean - OA) of OA's.
+tentative:
+  quantiles: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98]
+  episodes: 10
+  rule: fewest_attacks_within
+  tolerance: 0.05
+
+# Optimal Frame Attack: a PPO gate in the SS-MDP (reward -r - attack_cost * g), started at
+# P(attack) = init_attack_prob (close to the Optimal Attack) and kept at its best on
+# seeds.gate_selection episodes (the untrained start included).
+gate:
+  ppo:
+    n_envs: 16
+    n_steps: 256
+    batch_size: 512
+    n_epochs: 10
+    learning_rate: 3.0e-4
+    anneal_lr: true
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    log_std_init: 0.0       # unused by a Discrete(2) policy; kept so every PPO block reads alike
+    net_arch: [64, 64]
+    activation: tanh
+  attack_cost: 0.0
+  show_delta: false
+  init_attack_prob: 0.95
+  eval_every: 100000
+  selection_episodes: 10
+  timesteps:
+    Hopper-v5: 500000
+    HalfCheetah-v5: 500000
+    Walker2d-v5: 500000
+    Ant-v5: 500000
+
+# The final evaluation: every method on the same seeds.evaluation episodes.
+evaluate:
+  episodes: 50
+
+# The look of Table 1 / Fig. 2 (changing it reruns only the report).
+report:
+  dpi: 150

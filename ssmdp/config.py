@@ -27,6 +27,7 @@ NonNegativeInt = Annotated[int, Field(ge=0)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 UnitOpen = Annotated[float, Field(gt=0, lt=1)]
+PPOValue = bool | int | float | str | list[int]
 
 
 class ConfigError(ValueError):
@@ -85,11 +86,26 @@ class VictimSettings(_Strict):
     """Victim training: PPO on the task with VecNormalize, keeping the best checkpoint."""
 
     ppo: PPOSettings
+    overrides: dict[str, dict[str, PPOValue]]  # per task, PPO keys that differ from `ppo`
     clip_obs: PositiveFloat  # VecNormalize clip of observations and rewards
     eval_every: PositiveInt  # env steps between selection evaluations
     selection_episodes: PositiveInt
     final_episodes: PositiveInt
     timesteps: dict[str, PositiveInt]
+
+    def ppo_for(self, task: str) -> PPOSettings:
+        """``ppo`` with the task's overrides applied."""
+        override = self.overrides.get(task, {})
+        return PPOSettings.model_validate({**self.ppo.model_dump(), **override}) if override else self.ppo
+
+    @model_validator(mode="after")
+    def _overrides_known(self) -> VictimSettings:
+        for task, override in self.overrides.items():
+            unknown = set(override) - set(PPOSettings.model_fields)
+            if unknown:
+                raise ValueError(f"overrides.{task}: unknown PPO keys {sorted(unknown)}")
+            PPOSettings.model_validate({**self.ppo.model_dump(), **override})
+        return self
 
 
 class AdversarySettings(_Strict):
@@ -147,6 +163,43 @@ class SarsaSettings(_Strict):
         return self
 
 
+class TentativeSettings(_Strict):
+    """The β search of the Tentative Frame Attack: β = quantiles of t(x) on clean search episodes."""
+
+    quantiles: list[Annotated[float, Field(ge=0, le=1)]] = Field(min_length=1)
+    episodes: PositiveInt  # seeds.search episodes per β
+    rule: Literal["lowest_return", "fewest_attacks_within"]
+    tolerance: Annotated[float, Field(ge=0, le=1)]  # share of the clean-to-OA gap, for the rule
+
+    @model_validator(mode="after")
+    def _increasing(self) -> TentativeSettings:
+        if any(b <= a for a, b in itertools.pairwise(self.quantiles)):
+            raise ValueError(
+                f"quantiles must be strictly increasing (a monotone β grid), got {self.quantiles}"
+            )
+        return self
+
+
+class GateSettings(_Strict):
+    """The Optimal Frame Attack's gate: PPO (Discrete(2)) in the SS-MDP."""
+
+    ppo: PPOSettings
+    attack_cost: Annotated[float, Field(ge=0)]  # λ per attacked step; 0 is the paper's setting
+    show_delta: bool  # the gate also observes δ(x)
+    init_attack_prob: Annotated[float, Field(gt=0, lt=1)]  # P(g = 1) of the untrained gate
+    eval_every: PositiveInt
+    selection_episodes: PositiveInt
+    timesteps: dict[str, PositiveInt]
+
+
+class EvaluateSettings(_Strict):
+    episodes: PositiveInt  # seeds.evaluation episodes per method
+
+
+class ReportSettings(_Strict):
+    dpi: PositiveInt  # Fig. 2 resolution
+
+
 class Params(_Strict):
     """The whole of ``params.yaml``."""
 
@@ -158,6 +211,10 @@ class Params(_Strict):
     victim: VictimSettings
     adversary: AdversarySettings
     sarsa: SarsaSettings
+    tentative: TentativeSettings
+    gate: GateSettings
+    evaluate: EvaluateSettings
+    report: ReportSettings
 
     @model_validator(mode="after")
     def _tasks_known_and_covered(self) -> Params:
@@ -169,7 +226,9 @@ class Params(_Strict):
         per_task = (
             ("epsilon", self.epsilon),
             ("victim.timesteps", self.victim.timesteps),
+            ("victim.overrides", self.victim.overrides),
             ("adversary.timesteps", self.adversary.timesteps),
+            ("gate.timesteps", self.gate.timesteps),
         )
         for section, table in per_task:
             for task in table:

@@ -41,6 +41,10 @@ from ssmdp.io import atomic_save
 from ssmdp.rollout import Step, rollout
 from ssmdp.victim import CheckpointError, Victim
 
+#: q_quality leaves out the states of a truncated episode whose missing tail (the reward after the
+#: time limit) would weigh more than this share of their return-to-go.
+TRUNCATION_TAIL = 0.01
+
 #: Rows of the training history: losses are averaged over windows of ``iterations / HISTORY_ROWS`` steps.
 HISTORY_ROWS = 100
 
@@ -255,19 +259,21 @@ def fit_robust_sarsa(
         if step % s.target_update == 0:
             target.load_state_dict(q.state_dict())
         rho = s.radius * min(1.0, (step + 1) / ramp_steps)
+        log_now = (step + 1) % window == 0 or step + 1 == s.iterations
+        trained = s.weight > 0 and rho > 0
         idx = torch.as_tensor(rng.integers(0, len(transitions), size=s.batch_size))
         xb, ab = x[idx], a[idx]
         with torch.no_grad():
             y = reward[idx] + discount[idx] * target(x_next[idx], a_next[idx])
         qb = q(xb, ab)
         td = F.mse_loss(qb, y)
-        if s.weight > 0 and rho > 0:
+        if trained:
             robust = _robust_term(q, xb, ab, qb, rho)
             loss = td + s.weight * robust
         else:
-            # Not trained on, but still logged, so runs with and without λ can be compared.
+            # Not trained on, but still measured for the history, so runs with and without λ compare.
             with torch.no_grad():
-                robust = _robust_term(q, xb, ab, qb, rho) if (step + 1) % window == 0 else torch.zeros(())
+                robust = _robust_term(q, xb, ab, qb, rho) if log_now else torch.zeros(())
             loss = td
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -275,15 +281,14 @@ def fit_robust_sarsa(
 
         td_sum += td.item()
         robust_sum += robust.item()
-        if (step + 1) % window == 0 or step + 1 == s.iterations:
+        if log_now:
             n = (step % window) + 1
-            unweighted = s.weight == 0 or rho == 0
             history.append(
                 {
                     "step": step + 1,
                     "td_loss": td_sum / n,
-                    # Without λ only the window's last step was measured.
-                    "robust_loss": robust.item() if unweighted else robust_sum / n,
+                    # Untrained, it was measured on the window's last step only.
+                    "robust_loss": robust_sum / n if trained else robust.item(),
                     "radius": rho,
                     "q_scale": q_scale,
                 }
@@ -331,18 +336,23 @@ def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int 
     """How well Q′(x, π(x)) tracks the measured discounted return-to-go G of each state.
 
     The data are the victim's own deterministic transitions, so Q′(x, π(x)) = Q′(x, action). G of a
-    truncated episode misses the reward after the time limit, which weighs up to γ^k at k steps before
-    it, so the last ``horizon`` steps (default ⌈1/(1 − γ)⌉, where the missing tail still weighs about
-    e⁻¹) of every truncated episode are left out; terminated episodes are used whole.
+    truncated episode misses the reward after the time limit, about γ^k of the return k steps before
+    it, while Q′ (which bootstraps through truncations) does not; so the last ``horizon`` steps of
+    every truncated episode are left out. The default, ⌈ln(TRUNCATION_TAIL) / ln γ⌉ (459 for γ = 0.99),
+    keeps that bias under 1 %: dropping only 1/(1 − γ) steps would leave up to e⁻¹ ≈ 37 % at the
+    boundary, which on a victim that never falls swamps Q′'s own error. Terminated episodes are used
+    whole; an episode counts as truncated if its last row is not terminal.
 
     Returns:
         ``pearson`` and ``spearman`` correlation of Q′ with G, ``mae`` = mean |Q′ − G|, ``bias`` =
-        mean (Q′ − G), and ``n`` = states compared.
+        mean (Q′ − G), ``n`` = states compared, and the ``horizon`` used.
     """
     if not 0 < gamma < 1:
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
-    # The tolerance keeps 1 / (1 − 0.9) = 10.000000000000002 from rounding up to 11.
-    horizon = int(np.ceil(1 / (1 - gamma) - 1e-9)) if horizon is None else int(horizon)
+    if horizon is None:
+        horizon = int(np.ceil(np.log(TRUNCATION_TAIL) / np.log(gamma)))
+    elif horizon < 0:
+        raise ValueError(f"horizon must be >= 0, got {horizon}")
     g = returns_to_go(transitions, gamma)
     keep = np.ones(len(transitions), dtype=bool)
     ends = np.flatnonzero(transitions.episode_ends())
@@ -363,6 +373,7 @@ def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int 
         "mae": float(np.abs(pred - g).mean()),
         "bias": float((pred - g).mean()),
         "n": int(keep.sum()),
+        "horizon": int(horizon),
     }
 
 

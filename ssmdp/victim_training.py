@@ -25,20 +25,21 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
     check_task(task)
     torch.set_num_threads(params.torch_threads)
     s = params.victim
+    ppo = s.ppo_for(task)
     timesteps = s.timesteps[task]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     seed = params.seeds.train
 
     venv = VecNormalize(
-        make_vec_env(task, n_envs=s.ppo.n_envs, seed=seed),
+        make_vec_env(task, n_envs=ppo.n_envs, seed=seed),
         norm_obs=True,
         norm_reward=True,
         clip_obs=s.clip_obs,
         clip_reward=s.clip_obs,
-        gamma=s.ppo.gamma,
+        gamma=ppo.gamma,
     )
-    model = build_ppo(s.ppo, venv, seed=seed)
+    model = build_ppo(ppo, venv, seed=seed)
     selection_seeds = episode_seeds(params.seeds.victim_selection, s.selection_episodes)
 
     def snapshot(m) -> Victim:

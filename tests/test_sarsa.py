@@ -18,8 +18,8 @@ from ssmdp.config import ConfigError, SarsaSettings, parse_params
 from ssmdp.rollout import rollout
 from ssmdp.sarsa import (
     QNetwork,
-    _ranks,
     Transitions,
+    _ranks,
     collect_transitions,
     fit_robust_sarsa,
     interval_bounds,
@@ -268,18 +268,21 @@ def test_returns_to_go_restart_at_episode_boundaries():
 
 
 def test_q_quality_drops_the_tail_of_truncated_episodes_only():
-    gamma = 0.9  # horizon ⌈1/(1−γ)⌉ = 10
-    chain = _chain(30, episodes=2)
-    row = np.arange(60, dtype=np.float32)[:, None]  # x = row number, for the lookup table
+    gamma = 0.9  # default horizon ⌈ln 0.01 / ln 0.9⌉ = 44: the tail then weighs 0.9^44 < 1 %
+    chain = _chain(60, episodes=2)
+    row = np.arange(120, dtype=np.float32)[:, None]  # x = row number, for the lookup table
     terminal = chain.terminal.copy()
-    terminal[59] = False  # episode 1 hits the time limit instead
+    terminal[119] = False  # episode 1 hits the time limit instead
     t = Transitions(**{**chain.__dict__, "x": row, "x_next": row, "terminal": terminal})
     g = returns_to_go(t, gamma)
     res = q_quality(_Lookup(g), t, gamma)
-    assert res["n"] == 50  # 30 + 30 − the truncated episode's last 10
+    assert (res["horizon"], res["n"]) == (44, 60 + 16)  # the truncated episode loses its last 44
     assert res["pearson"] == pytest.approx(1.0) and res["spearman"] == pytest.approx(1.0)
     assert res["mae"] == pytest.approx(0.0, abs=1e-5)
-    assert q_quality(_Lookup(g), t, gamma, horizon=0)["n"] == 60
+    assert q_quality(_Lookup(g), t, gamma, horizon=10)["n"] == 110
+    assert q_quality(_Lookup(g), t, gamma, horizon=0)["n"] == 120
+    with pytest.raises(ValueError, match="only 0 states"):
+        q_quality(_Lookup(g[60:]), Transitions(**{k: v[60:] for k, v in t.__dict__.items()}), gamma, 60)
     shifted = _Lookup(g + 1.0)
     assert q_quality(shifted, t, gamma)["bias"] == pytest.approx(1.0, abs=1e-5)
 

@@ -130,7 +130,7 @@ ax.set(title=f"{task}: victim return under h (selection episodes)", xlabel="adve
        ylabel="victim return")
 ax.legend(fontsize=8)
 fig.tight_layout()
-atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
         ),
         (
             "md",
@@ -194,7 +194,7 @@ b.scatter(result.heldout_returns, result.heldout_q, s=2, alpha=0.3)
 b.set(xlabel="measured discounted return-to-go", ylabel="Q′(x, π(x))",
       title=f"held-out episodes: Pearson {result.metrics['quality']['pearson']:.3f}")
 fig.tight_layout()
-atomic_save(out / "fit.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+atomic_save(out / "fit.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
         ),
     ],
     "04_tentative.ipynb": [
@@ -250,7 +250,7 @@ ax.scatter([choice["attack_rate"]], [choice["return_mean"]], s=120, marker="*", 
 ax.set(title=f"{task} (search episodes)", xlabel="fraction of attacked steps", ylabel="return")
 ax.legend(fontsize=7)
 fig.tight_layout()
-atomic_save(out / "sweep.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+atomic_save(out / "sweep.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
         ),
     ],
     "05_gate.ipynb": [
@@ -308,7 +308,7 @@ b.plot(curve["timesteps"], curve["attack_rate"], "s:", c="tab:red", label="attac
 b.set(ylabel="attack rate", ylim=(0, 1.05))
 fig.legend(fontsize=7, loc="upper right")
 fig.tight_layout()
-atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
         ),
     ],
     "06_evaluate.ipynb": [
@@ -357,7 +357,7 @@ out = Path(out_dir or data / "evaluate")""",
 sns.boxplot(data=episodes, x="method", y="return", ax=ax)
 ax.set(title=f"{task}: return per episode", xlabel="")
 fig.tight_layout()
-atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
         ),
     ],
     "07_report.ipynb": [

@@ -1,0 +1,93 @@
+"""The whole pipeline on tiny settings, in a scratch copy of the repo — every stage runs, in minutes.
+
+    python -m ssmdp.demo [--dest /tmp/ssmdp-demo] [--task Hopper-v5]
+
+Copies the repo's tracked code (not its artefacts) to ``dest``, writes tiny params for one task
+and runs ``dvc repro`` there. The numbers it makes mean nothing; that every notebook executes does.
+The end-to-end test uses the same two functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+#: Not copied: the paper-scale artefacts (the demo makes its own) and local state.
+ARTEFACTS = ("data", "executed", "results", "dvc.lock")
+
+
+def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
+    """``raw`` (params.yaml as loaded) cut down to one task and a budget of seconds per stage."""
+    raw = yaml.safe_load(yaml.safe_dump(raw))  # a deep copy
+    tiny_ppo = {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    raw["tasks"] = [task]
+    raw["epsilon"] = {task: raw["epsilon"][task]}
+    raw["rollout_envs"] = 2
+    for stage in ("victim", "adversary", "gate"):
+        if stage in raw:
+            raw[stage]["ppo"].update(tiny_ppo)
+            raw[stage].update(eval_every=128, selection_episodes=2, timesteps={task: 256})
+    for stage in ("victim", "adversary"):
+        raw[stage]["final_episodes"] = 2
+    raw["adversary"]["scan"] = raw["adversary"]["scan"][:2]
+    if "sarsa" in raw:
+        raw["sarsa"].update(iterations=50, target_update=10, train_episodes=2, heldout_episodes=2)
+    if "tentative" in raw:
+        raw["tentative"].update(quantiles=[0.25, 0.5, 0.75], episodes=2)
+    if "evaluate" in raw:
+        raw["evaluate"]["episodes"] = 3
+    return raw
+
+
+def scratch_copy(dest: str | Path, repo: str | Path = REPO) -> Path:
+    """Copy the repo's git-tracked files, minus its artefacts, to a fresh git repo at ``dest``."""
+    repo, dest = Path(repo), Path(dest)
+    if dest.exists():
+        shutil.rmtree(dest)
+    files = subprocess.run(
+        ["git", "ls-files", "-z"], cwd=repo, check=True, capture_output=True, text=True
+    ).stdout.split("\0")
+    for name in filter(None, files):
+        if name.split("/")[0] in ARTEFACTS or not (repo / name).is_file():
+            continue
+        (dest / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(repo / name, dest / name)
+    subprocess.run(["git", "init", "-q"], cwd=dest, check=True)
+    return dest
+
+
+def dvc(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    """Run DVC of this interpreter's environment (papermill and the kernel on its PATH) in ``cwd``."""
+    bindir = str(Path(sys.executable).parent)
+    env = {**os.environ, "PATH": bindir + os.pathsep + os.environ.get("PATH", "")}
+    return subprocess.run(
+        [sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, capture_output=True, text=True
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dest", default="/tmp/ssmdp-demo")
+    ap.add_argument("--task", default="Hopper-v5")
+    args = ap.parse_args()
+    dest = scratch_copy(args.dest)
+    params = tiny_params(yaml.safe_load((dest / "params.yaml").read_text()), args.task)
+    (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    print(f"running the pipeline on tiny settings in {dest} ...", flush=True)
+    proc = dvc(["repro"], dest)
+    print(proc.stdout[-4000:], proc.stderr[-4000:], sep="\n")
+    if proc.returncode:
+        sys.exit(proc.returncode)
+    print(f"done: see {dest}/executed/ for the executed notebooks and {dest}/results/ for Table 1 and Fig. 2")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""The ``sarsa`` stage: fit Robust Sarsa Q′ on the victim's clean transitions and check it."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ssmdp.config import Params, episode_seeds
+from ssmdp.io import write_json
+from ssmdp.sarsa import collect_transitions, fit_robust_sarsa, q_quality, q_values, returns_to_go, save_q
+from ssmdp.victim import Victim
+
+Q_FILE = "q.pt"
+
+
+@dataclass(frozen=True)
+class SarsaResult:
+    metrics: dict
+    history: list[dict]
+    heldout_returns: np.ndarray  # measured discounted return-to-go of each held-out state
+    heldout_q: np.ndarray  # Q′(x, π(x)) there
+
+
+def train_sarsa(task: str, params: Params, victim_dir: str | Path, out_dir: str | Path) -> SarsaResult:
+    """Fit Q′ on ``sarsa.train_episodes`` episodes of ``seeds.sarsa`` and measure it on the
+    ``sarsa.heldout_episodes`` after them; write ``q.pt`` and ``metrics.json`` to ``out_dir``."""
+    torch.set_num_threads(params.torch_threads)
+    s = params.sarsa
+    victim = Victim.load(victim_dir, task)
+    seeds = episode_seeds(params.seeds.sarsa, s.train_episodes + s.heldout_episodes)
+    t0 = time.perf_counter()
+    train = collect_transitions(victim, task, seeds[: s.train_episodes], params.rollout_envs)
+    heldout = collect_transitions(victim, task, seeds[s.train_episodes :], params.rollout_envs)
+    collect_seconds = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    q, history = fit_robust_sarsa(train, s, seed=params.seeds.train, progress=True)
+    fit_seconds = time.perf_counter() - t0
+    quality = q_quality(q, heldout, s.gamma)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_q(q, out_dir / Q_FILE)
+    metrics = {
+        "task": task,
+        "train_transitions": len(train),
+        "heldout_transitions": len(heldout),
+        "quality": quality,
+        "final_td_loss": history[-1]["td_loss"],
+        "final_robust_loss": history[-1]["robust_loss"],
+        "collect_seconds": collect_seconds,
+        "fit_seconds": fit_seconds,
+    }
+    write_json(out_dir / "metrics.json", metrics)
+    return SarsaResult(
+        metrics, history, returns_to_go(heldout, s.gamma), q_values(q, heldout.x, heldout.action)
+    )

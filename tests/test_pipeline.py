@@ -1,0 +1,80 @@
+"""End to end: the real `dvc repro` of every stage on tiny settings, in a scratch copy of the repo."""
+
+from __future__ import annotations
+
+import json
+
+import nbformat
+import pandas as pd
+import pytest
+import yaml
+
+from ssmdp.demo import dvc, scratch_copy, tiny_params
+from ssmdp.evaluate import METHODS
+
+TASK = "Hopper-v5"
+NOTEBOOKS = ["01_victim", "02_adversary", "03_robust_sarsa", "04_tentative", "05_gate", "06_evaluate"]
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory):
+    repo = scratch_copy(tmp_path_factory.mktemp("pipeline") / "repo")
+    params = tiny_params(yaml.safe_load((repo / "params.yaml").read_text()), TASK)
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    proc = dvc(["repro"], repo)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return repo
+
+
+def _errors(path):
+    nb = nbformat.read(path, as_version=4)
+    return [
+        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"
+    ]
+
+
+@pytest.mark.slow
+def test_every_notebook_executed_without_error(pipeline):
+    for name in NOTEBOOKS:
+        path = pipeline / "executed" / TASK / f"{name}.ipynb"
+        assert path.is_file(), name
+        assert not _errors(path), name
+    assert not _errors(pipeline / "executed" / "07_report.ipynb")
+
+
+@pytest.mark.slow
+def test_summary_table_and_figure(pipeline):
+    summary = json.loads((pipeline / "data" / TASK / "evaluate" / "summary.json").read_text())
+    assert set(summary) == set(METHODS)
+    for s in summary.values():
+        assert s.keys() >= {"mean", "std", "attack_rate", "episodes"} and s["episodes"] == 3
+    assert summary["none"]["attack_rate"] == 0.0 and summary["optimal_attack"]["attack_rate"] == 1.0
+    episodes = pd.read_csv(pipeline / "data" / TASK / "evaluate" / "episodes.csv")
+    assert list(episodes.columns) == ["method", "seed", "return", "length", "attack_rate"]
+    assert len(episodes) == 3 * len(METHODS)
+    sweep = pd.read_csv(pipeline / "data" / TASK / "tentative" / "sweep.csv")
+    assert {"beta", "attack_rate", "return_mean", "return_std", "episodes"} <= set(sweep.columns)
+    table = (pipeline / "results" / "table1.md").read_text()
+    assert f"{TASK} (ours)" in table and "Optimal Frame Attack" in table
+    assert (pipeline / "results" / "fig2.png").stat().st_size > 0
+    assert not list((pipeline / "data").rglob(".*.tmp")) and not list((pipeline / "data").rglob(".scan-*"))
+
+
+@pytest.mark.slow
+def test_up_to_date_then_a_tentative_change_reruns_only_downstream(pipeline):
+    status = dvc(["status"], pipeline)
+    assert "up to date" in status.stdout, status.stdout
+    original = yaml.safe_load((pipeline / "params.yaml").read_text())
+
+    def would_run(change) -> set[str]:
+        params = yaml.safe_load(yaml.safe_dump(original))
+        change(params)
+        (pipeline / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+        dry = dvc(["repro", "--dry"], pipeline)
+        assert dry.returncode == 0, dry.stderr
+        return {line.split("'")[1] for line in dry.stdout.splitlines() if line.startswith("Running stage")}
+
+    assert would_run(lambda p: p["report"].update(dpi=p["report"]["dpi"] + 1)) == {"report"}
+    tentative = would_run(lambda p: p["tentative"].update(episodes=p["tentative"]["episodes"] + 1))
+    assert tentative == {f"tentative@{TASK}", f"evaluate@{TASK}", "report"}
+    (pipeline / "params.yaml").write_text(yaml.safe_dump(original, sort_keys=False))
