@@ -99,7 +99,7 @@ stages:
             y: return_mean
 
   sarsa:
-    foreach: ${tasks}
+    foreach: ${frame_attack_tasks}
     do:
       cmd: >-
         mkdir -p executed/${item} &&
@@ -133,7 +133,7 @@ stages:
             cache: false
 
   tentative:
-    foreach: ${tasks}
+    foreach: ${frame_attack_tasks}
     do:
       cmd: >-
         mkdir -p executed/${item} &&
@@ -174,7 +174,7 @@ stages:
             y: return_mean
 
   gate:
-    foreach: ${tasks}
+    foreach: ${frame_attack_tasks}
     do:
       cmd: >-
         mkdir -p executed/${item} &&
@@ -226,7 +226,7 @@ stages:
             y: return_mean
 
   evaluate:
-    foreach: ${tasks}
+    foreach: ${frame_attack_tasks}
     do:
       cmd: >-
         mkdir -p executed/${item} &&
@@ -283,7 +283,7 @@ stages:
       # its inputs can have changed.
       - data
     params:
-      - tasks
+      - frame_attack_tasks
       - epsilon
       - report
     outs:

@@ -3,6 +3,9 @@
 
 # The MuJoCo tasks (gymnasium v5) the pipeline runs over.
 tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5]
+# The tasks the timing-attack stages (sarsa, tentative, gate, evaluate) and the report run for: a
+# subset of `tasks`, so the frame attacks can be run for some tasks while others still train.
+frame_attack_tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5]
 
 # L-inf attack budget on the victim-normalized observation, as in Zhang et al.'s released models.
 epsilon:
@@ -107,7 +110,8 @@ sarsa:
   batch_size: 512
   iterations: 20000         # gradient steps (a few minutes of one CPU core)
   gamma: 0.99
-  target_update: 20         # gradient steps between hard copies into the target network
+  target_update: 20         # steps between hard copies into the target net; each copy is ~one Bellman
+                            # backup, and gamma^(iterations / target_update) must be ~0 (200 left Q 1/3 low)
   radius: 0.05              # final L-inf radius around the action
   ramp_fraction: 0.5
   weight: 0.1               # lambda of the robustness regularizer (0 = plain Sarsa)

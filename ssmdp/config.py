@@ -204,6 +204,7 @@ class Params(_Strict):
     """The whole of ``params.yaml``."""
 
     tasks: list[str] = Field(min_length=1)
+    frame_attack_tasks: list[str]  # the tasks stages sarsa … report run for; a subset of `tasks`
     epsilon: dict[str, UnitOpen]
     seeds: Seeds
     rollout_envs: PositiveInt  # parallel episodes in every evaluation rollout
@@ -223,6 +224,9 @@ class Params(_Strict):
                 raise ValueError(f"tasks: unknown task {task!r}; allowed: {', '.join(TASKS)}")
         if len(set(self.tasks)) != len(self.tasks):
             raise ValueError(f"tasks: {self.tasks} lists a task twice")
+        outside = [t for t in self.frame_attack_tasks if t not in self.tasks]
+        if outside:
+            raise ValueError(f"frame_attack_tasks: {outside} not in tasks {self.tasks}")
         per_task = (
             ("epsilon", self.epsilon),
             ("victim.timesteps", self.victim.timesteps),

@@ -29,6 +29,7 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
     raw = yaml.safe_load(yaml.safe_dump(raw))  # a deep copy
     tiny_ppo = {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
     raw["tasks"] = [task]
+    raw["frame_attack_tasks"] = [task]
     raw["epsilon"] = {task: raw["epsilon"][task]}
     raw["rollout_envs"] = 2
     for stage in ("victim", "adversary", "gate"):
@@ -39,7 +40,14 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
         raw[stage]["final_episodes"] = 2
     raw["adversary"]["scan"] = raw["adversary"]["scan"][:2]
     if "sarsa" in raw:
-        raw["sarsa"].update(iterations=50, target_update=10, train_episodes=2, heldout_episodes=2)
+        raw["sarsa"].update(
+            hidden=[16, 16],
+            batch_size=64,
+            iterations=50,
+            target_update=10,
+            train_episodes=2,
+            heldout_episodes=2,
+        )
     if "tentative" in raw:
         raw["tentative"].update(quantiles=[0.25, 0.5, 0.75], episodes=2)
     if "evaluate" in raw:

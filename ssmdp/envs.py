@@ -24,4 +24,3 @@ def make_rollout_envs(task: str, n: int) -> SyncVectorEnv:
     gets its own seed wherever in the batch it runs."""
     check_task(task)
     return SyncVectorEnv([lambda: make_env(task) for _ in range(n)], autoreset_mode=AutoresetMode.DISABLED)
-

@@ -120,8 +120,11 @@ def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_cs
     from ssmdp.io import atomic_save, read_json, write_json
 
     data_dir, results_dir = Path(data_dir), Path(results_dir)
-    summaries = {t: read_json(data_dir / t / "evaluate" / "summary.json") for t in params.tasks}
-    sweeps = {t: pd.read_csv(data_dir / t / "tentative" / "sweep.csv") for t in params.tasks}
+    tasks = params.frame_attack_tasks
+    if not tasks:
+        raise ValueError("frame_attack_tasks is empty: there is nothing to report")
+    summaries = {t: read_json(data_dir / t / "evaluate" / "summary.json") for t in tasks}
+    sweeps = {t: pd.read_csv(data_dir / t / "tentative" / "sweep.csv") for t in tasks}
     markdown, long = table1(summaries, params.epsilon, read_paper_table(paper_csv))
     figure = fig2(sweeps, summaries)
     results_dir.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ import yaml
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
+from ssmdp import demo
 from ssmdp.config import PPOSettings
 from ssmdp.ppo import build_ppo
 from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, Victim
@@ -18,19 +19,7 @@ TASK = "Hopper-v5"
 
 def tiny_params(task: str = TASK) -> dict:
     """The repo's params.yaml cut down to one task and a budget of seconds (a fresh copy each call)."""
-    raw = yaml.safe_load((REPO / "params.yaml").read_text())
-    tiny_ppo = {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
-    raw["tasks"] = [task]
-    raw["epsilon"] = {task: raw["epsilon"][task]}
-    raw["rollout_envs"] = 2
-    for stage in ("victim", "adversary"):
-        raw[stage]["ppo"].update(tiny_ppo)
-        raw[stage].update(eval_every=128, selection_episodes=2, final_episodes=2, timesteps={task: 256})
-    raw["adversary"]["scan"] = raw["adversary"]["scan"][:2]
-    raw["sarsa"].update(
-        hidden=[16, 16], batch_size=64, iterations=50, target_update=10, train_episodes=2, heldout_episodes=1
-    )
-    return raw
+    return demo.tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()), task)
 
 
 @pytest.fixture(scope="session")

@@ -96,6 +96,10 @@ def test_not_a_mapping_and_missing_file(tmp_path):
         load_params(bad)
 
 
+def test_frame_attack_tasks_must_be_a_subset():
+    _bad(lambda r: r.update(frame_attack_tasks=["Ant-v5"]), "frame_attack_tasks", "not in tasks")
+
+
 def test_episode_seeds():
     assert episode_seeds(900_000, 3) == [900_000, 900_001, 900_002]
     with pytest.raises(ConfigError):

@@ -66,15 +66,16 @@ def test_up_to_date_then_a_tentative_change_reruns_only_downstream(pipeline):
     assert "up to date" in status.stdout, status.stdout
     original = yaml.safe_load((pipeline / "params.yaml").read_text())
 
-    def would_run(change) -> set[str]:
+    def rerun(change) -> set[str]:
+        """Change params, really run `dvc repro`, and return the stages that ran (not skipped)."""
         params = yaml.safe_load(yaml.safe_dump(original))
         change(params)
         (pipeline / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-        dry = dvc(["repro", "--dry"], pipeline)
-        assert dry.returncode == 0, dry.stderr
-        return {line.split("'")[1] for line in dry.stdout.splitlines() if line.startswith("Running stage")}
+        proc = dvc(["repro"], pipeline)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        return {line.split("'")[1] for line in proc.stdout.splitlines() if line.startswith("Running stage")}
 
-    assert would_run(lambda p: p["report"].update(dpi=p["report"]["dpi"] + 1)) == {"report"}
-    tentative = would_run(lambda p: p["tentative"].update(episodes=p["tentative"]["episodes"] + 1))
-    assert tentative == {f"tentative@{TASK}", f"evaluate@{TASK}", "report"}
-    (pipeline / "params.yaml").write_text(yaml.safe_dump(original, sort_keys=False))
+    # (`dvc repro --dry` cannot tell: it lists only stages whose deps have changed already.)
+    assert rerun(lambda p: p["report"].update(dpi=p["report"]["dpi"] + 1)) == {"report"}
+    ran = rerun(lambda p: p["tentative"].update(episodes=p["tentative"]["episodes"] + 1))
+    assert ran == {f"tentative@{TASK}", f"evaluate@{TASK}", "report"}
