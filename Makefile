@@ -1,6 +1,7 @@
 # Two commands do all the set-up on a fresh machine with Python 3.11:
 #   make repro   — build .venv from environment.lock, install ssmdp, run the DVC pipeline
 #   make test    — same .venv, run the test suite
+#   make demo    — every stage on tiny settings in a scratch copy (/tmp/ssmdp-demo), a few minutes
 PYTHON ?= python3
 VENV := .venv
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
@@ -19,6 +20,9 @@ repro: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	python -m pytest
+
+demo: $(VENV)/.installed
+	python -m ssmdp.demo
 
 lint: $(VENV)/.installed
 	ruff check . && ruff format --check .
