@@ -97,7 +97,7 @@ adversary:
     Hopper-v5: 1000000
     HalfCheetah-v5: 1000000
     Walker2d-v5: 1000000
-    Ant-v5: 2000000
+    Ant-v5: 1000000
 
 # Robust Sarsa (Zhang et al. 2020): Q'(x, a) of the victim, the Tentative Frame Attack's critic.
 # Fitted on the victim's own unattacked transitions (seeds.sarsa episodes) with the Sarsa target
