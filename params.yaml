@@ -157,7 +157,7 @@ gate:
     Hopper-v5: 500000
     HalfCheetah-v5: 500000
     Walker2d-v5: 500000
-    Ant-v5: 500000
+    Ant-v5: 300000          # shorter: the session's compute budget
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:
