@@ -27,7 +27,7 @@ def read_paper_table(path: str | Path) -> pd.DataFrame:
 
 def _cell(s: dict, attacked: bool) -> str:
     text = f"{s['mean']:,.1f} ± {s['std']:,.1f}"
-    return f"{text} (rate {s['attack_rate']:.2f})" if attacked else text
+    return f"{text} (rate {s['attack_rate']:.3f})" if attacked else text
 
 
 def table1(
