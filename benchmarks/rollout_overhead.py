@@ -1,19 +1,23 @@
 """How much the rollout loop costs on top of stepping the simulator.
 
 Baseline, measured in the same run: the same gymnasium vector env stepped with precomputed random
-actions (pure simulation). Then ``ssmdp.rollout`` with a victim and no attack. Prints env-steps/s
-of both and their ratio (1.0 = the loop is free).
+actions (pure simulation). Then ``ssmdp.rollout`` with the victim and no attack, and with the
+victim under the committed Optimal Attack. Prints env-steps/s and the ratios to the baseline
+(1.0 = the loop is free).
 
-    python benchmarks/rollout_overhead.py [--task Hopper-v5] [--victim data/Hopper-v5/victim] [--episodes 16]
+    python benchmarks/rollout_overhead.py [--task Hopper-v5] [--episodes 16]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
+from ssmdp.attacks import OptimalAttack
+from ssmdp.config import load_params
 from ssmdp.envs import make_rollout_envs
 from ssmdp.rollout import rollout
 from ssmdp.victim import Victim
@@ -38,21 +42,34 @@ def simulator_only(task: str, n_envs: int, steps: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", default="Hopper-v5")
-    ap.add_argument("--victim", default=None, help="victim directory (default data/<task>/victim)")
+    ap.add_argument("--data", default=None, help="the task's artefacts (default data/<task>)")
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--n-envs", type=int, default=16)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
-    victim = Victim.load(args.victim or f"data/{args.task}/victim", args.task)
-    t0 = time.perf_counter()
-    res = rollout(victim, args.task, list(range(args.episodes)), n_envs=args.n_envs)
-    dt = time.perf_counter() - t0
-    loop_rate = res.lengths.sum() / dt
-    sim_rate = simulator_only(args.task, args.n_envs, steps=max(200, int(res.lengths.sum() // args.n_envs)))
-    print(f"task {args.task}, {args.n_envs} parallel envs, {res.lengths.sum():,} victim steps")
-    print(f"simulator only      : {sim_rate:10,.0f} env-steps/s")
-    print(f"rollout (no attack) : {loop_rate:10,.0f} env-steps/s")
-    print(f"ratio rollout/sim   : {loop_rate / sim_rate:10.2f}")
+    data = Path(args.data or f"data/{args.task}")
+    victim = Victim.load(data / "victim", args.task)
+    attack = OptimalAttack.load(data / "adversary", load_params().epsilon[args.task], victim.obs_dim)
+    seeds = list(range(args.episodes))
+    cases = {"simulator only": None, "rollout, no attack": None, "rollout, Optimal Attack": attack}
+    rates: dict[str, list[float]] = {name: [] for name in cases}
+    # Interleaved repeats, reported as medians: a 2-core machine's speed drifts between runs.
+    for _ in range(args.repeats):
+        for name, adversary in cases.items():
+            if name == "simulator only":
+                rates[name].append(simulator_only(args.task, args.n_envs, steps=1000))
+                continue
+            t0 = time.perf_counter()
+            res = rollout(victim, args.task, seeds, adversary=adversary, n_envs=args.n_envs)
+            rates[name].append(res.lengths.sum() / (time.perf_counter() - t0))
+    base = float(np.median(rates["simulator only"]))
+    print(
+        f"task {args.task}, {args.n_envs} parallel envs, {args.episodes} episodes, median of {args.repeats}"
+    )
+    for name, values in rates.items():
+        rate = float(np.median(values))
+        print(f"{name:24s}: {rate:10,.0f} env-steps/s   ratio to simulator {rate / base:5.2f}")
 
 
 if __name__ == "__main__":
