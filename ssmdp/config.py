@@ -82,6 +82,14 @@ class PPOSettings(_Strict):
     activation: Literal["tanh", "relu"]
 
 
+def _override(ppo: PPOSettings, override: dict[str, Any], where: str) -> PPOSettings:
+    """``ppo`` with some keys replaced, validated; unknown keys are an error naming ``where``."""
+    unknown = set(override) - set(PPOSettings.model_fields)
+    if unknown:
+        raise ValueError(f"{where}: unknown PPO keys {sorted(unknown)}")
+    return PPOSettings.model_validate({**ppo.model_dump(), **override})
+
+
 class VictimSettings(_Strict):
     """Victim training: PPO on the task with VecNormalize, keeping the best checkpoint."""
 
@@ -96,15 +104,12 @@ class VictimSettings(_Strict):
     def ppo_for(self, task: str) -> PPOSettings:
         """``ppo`` with the task's overrides applied."""
         override = self.overrides.get(task, {})
-        return PPOSettings.model_validate({**self.ppo.model_dump(), **override}) if override else self.ppo
+        return _override(self.ppo, override, f"overrides.{task}") if override else self.ppo
 
     @model_validator(mode="after")
     def _overrides_known(self) -> VictimSettings:
         for task, override in self.overrides.items():
-            unknown = set(override) - set(PPOSettings.model_fields)
-            if unknown:
-                raise ValueError(f"overrides.{task}: unknown PPO keys {sorted(unknown)}")
-            PPOSettings.model_validate({**self.ppo.model_dump(), **override})
+            _override(self.ppo, override, f"overrides.{task}")
         return self
 
 
@@ -120,15 +125,11 @@ class AdversarySettings(_Strict):
 
     def scan_settings(self) -> list[PPOSettings]:
         """The PPO settings of each scan run."""
-        return [PPOSettings.model_validate({**self.ppo.model_dump(), **override}) for override in self.scan]
+        return [_override(self.ppo, override, f"scan[{i}]") for i, override in enumerate(self.scan)]
 
     @model_validator(mode="after")
     def _scan_keys_known(self) -> AdversarySettings:
-        for i, override in enumerate(self.scan):
-            unknown = set(override) - set(PPOSettings.model_fields)
-            if unknown:
-                raise ValueError(f"scan[{i}]: unknown PPO keys {sorted(unknown)}")
-            PPOSettings.model_validate({**self.ppo.model_dump(), **override})
+        self.scan_settings()
         return self
 
 

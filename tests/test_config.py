@@ -96,6 +96,19 @@ def test_not_a_mapping_and_missing_file(tmp_path):
         load_params(bad)
 
 
+def test_victim_overrides_are_checked():
+    _bad(
+        lambda r: r["victim"]["overrides"].update({"Hopper-v5": {"log_std": -1.0}}),
+        "overrides.Hopper-v5",
+        "log_std",
+    )
+    _bad(lambda r: r["victim"]["overrides"].update({"Hopper-v5": {"n_epochs": 0}}), "n_epochs")
+    raw = tiny_params()
+    raw["victim"]["overrides"]["Hopper-v5"] = {"log_std_init": -1.0, "net_arch": [32]}
+    ppo = parse_params(raw).victim.ppo_for("Hopper-v5")
+    assert ppo.log_std_init == -1.0 and ppo.net_arch == [32] and ppo.n_envs == raw["victim"]["ppo"]["n_envs"]
+
+
 def test_frame_attack_tasks_must_be_a_subset():
     _bad(lambda r: r.update(frame_attack_tasks=["Ant-v5"]), "frame_attack_tasks", "not in tasks")
 
