@@ -11,6 +11,12 @@ from pathlib import Path
 import nbformat
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
+
+def task_parameters(*lines: str) -> tuple[str, str]:
+    """The ``parameters`` cell of a per-task stage: the task, the params file, then ``lines``."""
+    return ("parameters", "\n".join(['task = "Hopper-v5"', 'params_path = "params.yaml"', *lines]))
+
+
 NOTEBOOKS: dict[str, list[tuple[str, str]]] = {
     "01_victim.ipynb": [
         (
@@ -26,10 +32,7 @@ choice.
 Artefacts (`data/<task>/victim/`): `model.zip` (SB3 PPO), `vecnormalize.pkl` (frozen statistics),
 `metrics.json`, `curve.csv` and `curve.png`.""",
         ),
-        (
-            "parameters",
-            'task = "Hopper-v5"\nparams_path = "params.yaml"\nout_dir = None  # default: data/<task>/victim',
-        ),
+        task_parameters("out_dir = None  # default: data/<task>/victim"),
         (
             "code",
             """from pathlib import Path
@@ -82,16 +85,9 @@ and the Optimal Attack.
 Artefacts (`data/<task>/adversary/`): `model.zip` (SB3 PPO, input x, action Box(−1, 1, d)),
 `metrics.json`, `curve.csv`, `curve.png`.""",
         ),
-        (
-            "parameters",
-            "\n".join(
-                [
-                    'task = "Hopper-v5"',
-                    'params_path = "params.yaml"',
-                    "victim_dir = None  # default: data/<task>/victim",
-                    "out_dir = None  # default: data/<task>/adversary",
-                ]
-            ),
+        task_parameters(
+            "victim_dir = None  # default: data/<task>/victim",
+            "out_dir = None  # default: data/<task>/adversary",
         ),
         (
             "code",
@@ -154,16 +150,8 @@ measured discounted return-to-go.
 
 Artefacts (`data/<task>/sarsa/`): `q.pt` (state dict + sizes), `metrics.json`.""",
         ),
-        (
-            "parameters",
-            "\n".join(
-                [
-                    'task = "Hopper-v5"',
-                    'params_path = "params.yaml"',
-                    "victim_dir = None  # default: data/<task>/victim",
-                    "out_dir = None  # default: data/<task>/sarsa",
-                ]
-            ),
+        task_parameters(
+            "victim_dir = None  # default: data/<task>/victim", "out_dir = None  # default: data/<task>/sarsa"
         ),
         (
             "code",
@@ -209,16 +197,9 @@ clean episodes** (`tentative.quantiles`), plus β = −∞ (every step: the Opti
 
 Artefacts (`data/<task>/tentative/`): `sweep.csv`, `beta.json`, `sweep.png`.""",
         ),
-        (
-            "parameters",
-            "\n".join(
-                [
-                    'task = "Hopper-v5"',
-                    'params_path = "params.yaml"',
-                    "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/",
-                    "out_dir = None  # default: data/<task>/tentative",
-                ]
-            ),
+        task_parameters(
+            "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/",
+            "out_dir = None  # default: data/<task>/tentative",
         ),
         (
             "code",
@@ -268,16 +249,9 @@ on those episodes.
 Artefacts (`data/<task>/gate/`): `model.zip` (SB3 PPO, Discrete(2)), `metrics.json`, `curve.csv`,
 `curve.png`.""",
         ),
-        (
-            "parameters",
-            "\n".join(
-                [
-                    'task = "Hopper-v5"',
-                    'params_path = "params.yaml"',
-                    "data_dir = None  # default: data/<task>; reads victim/ and adversary/",
-                    "out_dir = None  # default: data/<task>/gate",
-                ]
-            ),
+        task_parameters(
+            "data_dir = None  # default: data/<task>; reads victim/ and adversary/",
+            "out_dir = None  # default: data/<task>/gate",
         ),
         (
             "code",
@@ -323,16 +297,8 @@ t(x) > β*), `optimal_frame` (h when the learned gate says so).
 Artefacts (`data/<task>/evaluate/`): `episodes.csv` (one row per method and episode),
 `summary.json` (`{method: {mean, std, attack_rate, episodes}}`), `returns.png`.""",
         ),
-        (
-            "parameters",
-            "\n".join(
-                [
-                    'task = "Hopper-v5"',
-                    'params_path = "params.yaml"',
-                    "data_dir = None  # default: data/<task>",
-                    "out_dir = None  # default: data/<task>/evaluate",
-                ]
-            ),
+        task_parameters(
+            "data_dir = None  # default: data/<task>", "out_dir = None  # default: data/<task>/evaluate"
         ),
         (
             "code",
