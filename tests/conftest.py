@@ -17,6 +17,35 @@ REPO = Path(__file__).resolve().parent.parent
 TASK = "Hopper-v5"
 
 
+def notebook_errors(path: Path) -> list:
+    """The error outputs of an executed notebook."""
+    import nbformat
+
+    nb = nbformat.read(path, as_version=4)
+    return [
+        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"
+    ]
+
+
+def run_stage_notebook(name: str, tmp_path: Path, **parameters) -> Path:
+    """Execute ``notebooks/<name>.ipynb`` with papermill on tiny params for ``TASK``; return the
+    executed copy, asserting it has no error output."""
+    import papermill as pm
+
+    params_path = tmp_path / "params.yaml"
+    params_path.write_text(yaml.safe_dump(tiny_params()))
+    executed = tmp_path / f"{name}.ipynb"
+    pm.execute_notebook(
+        REPO / "notebooks" / f"{name}.ipynb",
+        executed,
+        parameters={"task": TASK, "params_path": str(params_path), **parameters},
+        kernel_name="python3",
+        progress_bar=False,
+    )
+    assert not notebook_errors(executed)
+    return executed
+
+
 def tiny_params(task: str = TASK) -> dict:
     """The repo's params.yaml cut down to one task and a budget of seconds (a fresh copy each call)."""
     return demo.tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()), task)

@@ -4,33 +4,16 @@ from __future__ import annotations
 
 import json
 
-import nbformat
-import papermill as pm
 import pytest
-import yaml
-from conftest import REPO, TASK, tiny_params
+from conftest import TASK, run_stage_notebook
 
 from ssmdp.victim import Victim
 
 
 @pytest.mark.slow
 def test_victim_notebook_tiny(tmp_path):
-    params_path = tmp_path / "params.yaml"
-    params_path.write_text(yaml.safe_dump(tiny_params()))
     out = tmp_path / "victim"
-    executed = tmp_path / "01_victim.ipynb"
-    pm.execute_notebook(
-        REPO / "notebooks" / "01_victim.ipynb",
-        executed,
-        parameters={"task": TASK, "params_path": str(params_path), "out_dir": str(out)},
-        kernel_name="python3",
-        progress_bar=False,
-    )
-    nb = nbformat.read(executed, as_version=4)
-    errors = [
-        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"
-    ]
-    assert not errors
+    run_stage_notebook("01_victim", tmp_path, out_dir=str(out))
     for name in ("model.zip", "vecnormalize.pkl", "metrics.json", "curve.csv", "curve.png"):
         assert (out / name).is_file(), name
     assert not list(out.glob(".*")), "a temporary file was left behind"

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import json
 
-import nbformat
 import pandas as pd
 import pytest
 import yaml
+from conftest import notebook_errors
 
 from ssmdp.demo import dvc, scratch_copy, tiny_params
 from ssmdp.evaluate import METHODS
@@ -26,20 +26,13 @@ def pipeline(tmp_path_factory):
     return repo
 
 
-def _errors(path):
-    nb = nbformat.read(path, as_version=4)
-    return [
-        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"
-    ]
-
-
 @pytest.mark.slow
 def test_every_notebook_executed_without_error(pipeline):
     for name in NOTEBOOKS:
         path = pipeline / "executed" / TASK / f"{name}.ipynb"
         assert path.is_file(), name
-        assert not _errors(path), name
-    assert not _errors(pipeline / "executed" / "07_report.ipynb")
+        assert not notebook_errors(path), name
+    assert not notebook_errors(pipeline / "executed" / "07_report.ipynb")
 
 
 @pytest.mark.slow
