@@ -77,7 +77,7 @@ stages:
         - rollout_envs
         - torch_threads
         - adversary.ppo
-        - adversary.scan
+        - adversary.scan.${item}
         - adversary.eval_every
         - adversary.selection_episodes
         - adversary.final_episodes

@@ -87,17 +87,22 @@ adversary:
     log_std_init: 0.0
     net_arch: [64, 64]
     activation: tanh
+  # Per task: session 1 ran {3e-4, 1e-3} x 1 M steps everywhere; 1e-3 won on Hopper, HalfCheetah
+  # and Ant, 3e-4 on Walker2d, and the Walker2d and Ant curves were still falling at 1 M. So the
+  # scans moved towards the winners and the runs got longer (Zhang et al.: ~1 M, Ant ~5 M).
   scan:
-    - {learning_rate: 3.0e-4}
-    - {learning_rate: 1.0e-3}
+    Hopper-v5: [{learning_rate: 3.0e-4}, {learning_rate: 1.0e-3}]
+    HalfCheetah-v5: [{learning_rate: 1.0e-3}, {learning_rate: 3.0e-3}]
+    Walker2d-v5: [{learning_rate: 3.0e-4}, {learning_rate: 5.0e-4}]
+    Ant-v5: [{learning_rate: 1.0e-3}, {learning_rate: 2.0e-3}]
   eval_every: 100000
   selection_episodes: 10
   final_episodes: 50
-  timesteps:
+  timesteps:                # per scan run
     Hopper-v5: 1000000
-    HalfCheetah-v5: 1000000
-    Walker2d-v5: 1000000
-    Ant-v5: 1000000
+    HalfCheetah-v5: 2000000
+    Walker2d-v5: 2000000
+    Ant-v5: 2500000
 
 # Robust Sarsa (Zhang et al. 2020): Q'(x, a) of the victim, the Tentative Frame Attack's critic.
 # Fitted on the victim's own unattacked transitions (seeds.sarsa episodes) with the Sarsa target

@@ -52,7 +52,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
     runs, curves = [], []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=out_dir, prefix=".scan-") as scratch:
-        for i, (override, ppo) in enumerate(zip(s.scan, s.scan_settings(), strict=True)):
+        for i, (override, ppo) in enumerate(zip(s.scan[task], s.scan_settings(task), strict=True)):
             print(f"[scan] run {i}: {override}", flush=True)
             # Rewards (−r) are normalized for PPO's sake; the observation x is already normalized.
             venv = VecNormalize(

@@ -114,22 +114,27 @@ class VictimSettings(_Strict):
 
 
 class AdversarySettings(_Strict):
-    """The Optimal Attack h: PPO in the SA-MDP, a small scan over ``scan`` overrides of ``ppo``."""
+    """The Optimal Attack h: PPO in the SA-MDP, a small per-task scan over overrides of ``ppo``."""
 
     ppo: PPOSettings
-    scan: list[dict[str, float]] = Field(min_length=1)  # each entry overrides some ppo keys
+    # per task, the scan's runs; each entry overrides some ppo keys
+    scan: dict[str, Annotated[list[dict[str, float]], Field(min_length=1)]]
     eval_every: PositiveInt
     selection_episodes: PositiveInt
     final_episodes: PositiveInt
     timesteps: dict[str, PositiveInt]
 
-    def scan_settings(self) -> list[PPOSettings]:
-        """The PPO settings of each scan run."""
-        return [_override(self.ppo, override, f"scan[{i}]") for i, override in enumerate(self.scan)]
+    def scan_settings(self, task: str) -> list[PPOSettings]:
+        """The PPO settings of each of the task's scan runs."""
+        return [
+            _override(self.ppo, override, f"scan.{task}[{i}]")
+            for i, override in enumerate(self.scan[task])
+        ]
 
     @model_validator(mode="after")
     def _scan_keys_known(self) -> AdversarySettings:
-        self.scan_settings()
+        for task in self.scan:
+            self.scan_settings(task)
         return self
 
 
@@ -232,6 +237,7 @@ class Params(_Strict):
             ("epsilon", self.epsilon),
             ("victim.timesteps", self.victim.timesteps),
             ("victim.overrides", self.victim.overrides),
+            ("adversary.scan", self.adversary.scan),
             ("adversary.timesteps", self.adversary.timesteps),
             ("gate.timesteps", self.gate.timesteps),
         )

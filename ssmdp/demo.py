@@ -38,7 +38,7 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
             raw[stage].update(eval_every=128, selection_episodes=2, timesteps={task: 256})
     for stage in ("victim", "adversary"):
         raw[stage]["final_episodes"] = 2
-    raw["adversary"]["scan"] = raw["adversary"]["scan"][:2]
+    raw["adversary"]["scan"] = {task: raw["adversary"]["scan"][task][:2]}
     if "sarsa" in raw:
         raw["sarsa"].update(
             hidden=[16, 16],

@@ -78,10 +78,13 @@ def test_missing_key_has_no_silent_default():
 
 
 def test_adversary_scan_overrides_are_checked():
-    _bad(lambda r: r["adversary"].update(scan=[]), "adversary.scan")
-    _bad(lambda r: r["adversary"].update(scan=[{"learning_rat": 1e-3}]), "learning_rat")
-    _bad(lambda r: r["adversary"].update(scan=[{"learning_rate": -1.0}]), "learning_rate")
-    lrs = [s.learning_rate for s in parse_params(tiny_params()).adversary.scan_settings()]
+    task = "Hopper-v5"
+    _bad(lambda r: r["adversary"].update(scan={task: []}), f"adversary.scan.{task}")
+    _bad(lambda r: r["adversary"].update(scan={}), "adversary.scan: no value for Hopper-v5")
+    _bad(lambda r: r["adversary"].update(scan={"Pong-v5": [{}]}), "adversary.scan: unknown task")
+    _bad(lambda r: r["adversary"].update(scan={task: [{"learning_rat": 1e-3}]}), "learning_rat")
+    _bad(lambda r: r["adversary"].update(scan={task: [{"learning_rate": -1.0}]}), "learning_rate")
+    lrs = [s.learning_rate for s in parse_params(tiny_params()).adversary.scan_settings(task)]
     assert lrs == [3e-4, 1e-3]
 
 

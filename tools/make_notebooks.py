@@ -77,8 +77,8 @@ The learned adversary of Zhang et al. (2021): PPO in the SA-MDP, whose observati
 normalized observation x, whose action a ∈ [−1, 1]^d becomes the perturbation δ = ε·clip(a, −1, 1),
 and whose reward is −r. The victim is frozen and runs batched inside the environment.
 
-A small scan (`adversary.scan` in params.yaml) trains several runs; each keeps its best checkpoint on
-the `seeds.adversary_selection` episodes and the strongest run is kept. The table at the end is
+A small scan (`adversary.scan.<task>` in params.yaml) trains several runs; each keeps its best
+checkpoint on the `seeds.adversary_selection` episodes and the strongest run is kept. The table at the end is
 measured on the 50 `seeds.evaluation` episodes: clean, uniform noise in the same ε-ball (a control),
 and the Optimal Attack.
 
@@ -110,9 +110,8 @@ print(params.adversary.model_dump())""",
         ("code", "metrics = train_adversary(task, params, victim_dir, out)"),
         (
             "code",
-            """pd.DataFrame(
-    {k: metrics[k] for k in ("none", "random_attack", "optimal_attack")}
-).T[["mean", "std", "attack_rate", "episodes"]]""",
+            """methods = ("none", "random_attack", "optimal_attack")
+pd.DataFrame({k: metrics[k] for k in methods}).T[["mean", "std", "attack_rate", "episodes"]]""",
         ),
         ("code", 'pd.DataFrame(metrics["scan"]).set_index("run")'),
         (
@@ -122,8 +121,11 @@ fig, ax = plt.subplots(figsize=(6, 3.5))
 sns.lineplot(data=curve, x="timesteps", y="return_mean", hue="run", marker="o", ax=ax, palette="tab10")
 ax.axhline(metrics["none"]["mean"], ls=":", c="k", label="clean (evaluation)")
 ax.axhline(metrics["optimal_attack"]["mean"], ls="--", c="r", label="kept attack (evaluation)")
-ax.set(title=f"{task}: victim return under h (selection episodes)", xlabel="adversary env steps",
-       ylabel="victim return")
+ax.set(
+    title=f"{task}: victim return under h (selection episodes)",
+    xlabel="adversary env steps",
+    ylabel="victim return",
+)
 ax.legend(fontsize=8)
 fig.tight_layout()
 atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
