@@ -13,13 +13,19 @@ stages:
         -k python3 --log-output --no-progress-bar -p task ${item}
       deps:
         - notebooks/01_victim.ipynb
+        - ssmdp/atla.py
+        - ssmdp/atla_import.py
+        - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
+        - ssmdp/mdp.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
         - ssmdp/victim.py
         - ssmdp/victim_training.py
       params:
+        - source.${item}
+        - epsilon.${item}
         - seeds.train
         - seeds.victim_selection
         - seeds.evaluation
@@ -62,6 +68,8 @@ stages:
         - data/${item}/victim/model.zip
         - data/${item}/victim/vecnormalize.pkl
         - ssmdp/adversary_training.py
+        - ssmdp/atla.py
+        - ssmdp/atla_import.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
@@ -70,6 +78,7 @@ stages:
         - ssmdp/rollout.py
         - ssmdp/victim.py
       params:
+        - source.${item}
         - epsilon.${item}
         - seeds.train
         - seeds.adversary_selection

@@ -14,6 +14,15 @@ epsilon:
   Walker2d-v5: 0.05
   Ant-v5: 0.15
 
+# Where each task's victim and Optimal Attack come from: `train` (stages victim and adversary train
+# them) or {atla: <path to a released attack-ppo-*.model>} (those stages import the victim embedded
+# in that file and its adversary instead; see README, "The paper's own victims").
+source:
+  Hopper-v5: train
+  HalfCheetah-v5: train
+  Walker2d-v5: train
+  Ant-v5: train
+
 # Episode seeds are base, base+1, ...; each purpose has its own base, 100,000 apart, so no
 # episode is used for two purposes (selection is never done on evaluation episodes).
 seeds:

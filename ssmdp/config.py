@@ -62,6 +62,16 @@ class Seeds(_Strict):
         return self
 
 
+class AtlaSource(_Strict):
+    """Import the task's victim and Optimal Attack from a released ATLA attack file."""
+
+    atla: str = Field(min_length=1)  # path to an ``attack-ppo-*.model`` (its embedded victim is used)
+
+
+#: Where a task's victim and adversary come from: trained here, or imported (see ``ssmdp.atla_import``).
+Source = Literal["train"] | AtlaSource
+
+
 class PPOSettings(_Strict):
     """SB3 PPO hyperparameters (the names are SB3's)."""
 
@@ -127,8 +137,7 @@ class AdversarySettings(_Strict):
     def scan_settings(self, task: str) -> list[PPOSettings]:
         """The PPO settings of each of the task's scan runs."""
         return [
-            _override(self.ppo, override, f"scan.{task}[{i}]")
-            for i, override in enumerate(self.scan[task])
+            _override(self.ppo, override, f"scan.{task}[{i}]") for i, override in enumerate(self.scan[task])
         ]
 
     @model_validator(mode="after")
@@ -212,6 +221,7 @@ class Params(_Strict):
     tasks: list[str] = Field(min_length=1)
     frame_attack_tasks: list[str]  # the tasks stages sarsa … report run for; a subset of `tasks`
     epsilon: dict[str, UnitOpen]
+    source: dict[str, Source]  # per task: "train", or {atla: path} to import Zhang et al.'s models
     seeds: Seeds
     rollout_envs: PositiveInt  # parallel episodes in every evaluation rollout
     torch_threads: PositiveInt  # CPU threads of torch in every stage (results depend on it, slightly)
@@ -235,6 +245,7 @@ class Params(_Strict):
             raise ValueError(f"frame_attack_tasks: {outside} not in tasks {self.tasks}")
         per_task = (
             ("epsilon", self.epsilon),
+            ("source", self.source),
             ("victim.timesteps", self.victim.timesteps),
             ("victim.overrides", self.victim.overrides),
             ("adversary.scan", self.adversary.scan),

@@ -31,6 +31,7 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
     raw["tasks"] = [task]
     raw["frame_attack_tasks"] = [task]
     raw["epsilon"] = {task: raw["epsilon"][task]}
+    raw["source"] = {task: raw["source"][task]}
     raw["rollout_envs"] = 2
     for stage in ("victim", "adversary", "gate"):
         if stage in raw:

@@ -27,13 +27,13 @@ def notebook_errors(path: Path) -> list:
     ]
 
 
-def run_stage_notebook(name: str, tmp_path: Path, **parameters) -> Path:
-    """Execute ``notebooks/<name>.ipynb`` with papermill on tiny params for ``TASK``; return the
-    executed copy, asserting it has no error output."""
+def run_stage_notebook(name: str, tmp_path: Path, params: dict | None = None, **parameters) -> Path:
+    """Execute ``notebooks/<name>.ipynb`` with papermill on ``params`` (default: tiny params for
+    ``TASK``); return the executed copy, asserting it has no error output."""
     import papermill as pm
 
     params_path = tmp_path / "params.yaml"
-    params_path.write_text(yaml.safe_dump(tiny_params()))
+    params_path.write_text(yaml.safe_dump(params or tiny_params()))
     executed = tmp_path / f"{name}.ipynb"
     pm.execute_notebook(
         REPO / "notebooks" / f"{name}.ipynb",

@@ -30,7 +30,11 @@ return below is measured afterwards on 50 `seeds.evaluation` episodes, which pla
 choice.
 
 Artefacts (`data/<task>/victim/`): `model.zip` (SB3 PPO), `vecnormalize.pkl` (frozen statistics),
-`metrics.json`, `curve.csv` and `curve.png`.""",
+`metrics.json`, `curve.csv` and `curve.png`.
+
+With `source.<task>: {atla: <file>}` in params.yaml nothing is trained: the victim embedded in Zhang
+et al.'s released attack file is written in the same SB3 formats (`ssmdp.atla_import`), its "curve"
+one point at 0 steps.""",
         ),
         task_parameters("out_dir = None  # default: data/<task>/victim"),
         (
@@ -41,6 +45,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
+from ssmdp.atla_import import import_victim
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 from ssmdp.victim_training import train_victim
@@ -49,7 +54,12 @@ params = load_params(params_path)
 out = Path(out_dir or f"data/{task}/victim")
 print(params.victim.model_dump())""",
         ),
-        ("code", "metrics = train_victim(task, params, out)\nmetrics"),
+        (
+            "code",
+            """source = params.source[task]
+metrics = train_victim(task, params, out) if source == "train" else import_victim(task, params, source, out)
+metrics""",
+        ),
         (
             "code",
             """curve = pd.read_csv(out / "curve.csv")
@@ -83,7 +93,11 @@ measured on the 50 `seeds.evaluation` episodes: clean, uniform noise in the same
 and the Optimal Attack.
 
 Artefacts (`data/<task>/adversary/`): `model.zip` (SB3 PPO, input x, action Box(−1, 1, d)),
-`metrics.json`, `curve.csv`, `curve.png`.""",
+`metrics.json`, `curve.csv`, `curve.png`.
+
+With `source.<task>: {atla: <file>}` in params.yaml nothing is trained: the adversary of Zhang et
+al.'s released attack file is written as an SB3 PPO (`ssmdp.atla_import`), checked to attack exactly
+as the original; the victim stage must have imported the victim embedded in the same file.""",
         ),
         task_parameters(
             "victim_dir = None  # default: data/<task>/victim",
@@ -98,6 +112,7 @@ import pandas as pd
 import seaborn as sns
 
 from ssmdp.adversary_training import train_adversary
+from ssmdp.atla_import import import_adversary
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 
@@ -107,7 +122,14 @@ out = Path(out_dir or f"data/{task}/adversary")
 print("epsilon =", params.epsilon[task])
 print(params.adversary.model_dump())""",
         ),
-        ("code", "metrics = train_adversary(task, params, victim_dir, out)"),
+        (
+            "code",
+            """source = params.source[task]
+if source == "train":
+    metrics = train_adversary(task, params, victim_dir, out)
+else:
+    metrics = import_adversary(task, params, source, victim_dir, out)""",
+        ),
         (
             "code",
             """methods = ("none", "random_attack", "optimal_attack")
