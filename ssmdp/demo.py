@@ -73,12 +73,13 @@ def scratch_copy(dest: str | Path, repo: str | Path = REPO) -> Path:
     return dest
 
 
-def dvc(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    """Run DVC of this interpreter's environment (papermill and the kernel on its PATH) in ``cwd``."""
+def dvc(args: list[str], cwd: Path, capture: bool = True) -> subprocess.CompletedProcess:
+    """Run DVC of this interpreter's environment (papermill and the kernel on its PATH) in ``cwd``;
+    its output is captured, or else goes to this process's own."""
     bindir = str(Path(sys.executable).parent)
     env = {**os.environ, "PATH": bindir + os.pathsep + os.environ.get("PATH", "")}
     return subprocess.run(
-        [sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, capture_output=True, text=True
+        [sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, capture_output=capture, text=True
     )
 
 

@@ -1,0 +1,93 @@
+"""The paper's own setting: every attack of the pipeline on the victims Zhang et al. released.
+
+    python -m ssmdp.paper_victims --release <ATLA_robust_RL>/src/models/atla_release/PPO
+
+Copies the repo's code to a scratch directory, sets ``source.<task>: {atla: attack-ppo-*.model}``
+for Hopper, HalfCheetah and Walker2d (Ant's release has MuJoCo 1.5's 111-dim observations, which
+Ant-v5 does not have) and runs the real pipeline there with ``dvc repro``: the victim and adversary
+stages import the released models, every later stage runs on them unchanged, at the repo's own
+paper-scale settings. Then it writes, in the repo:
+
+* ``results/paper_victims.csv`` — ``task, method, episodes, mean, std, attack_rate``
+* ``results/paper_victims/`` — the run's Table 1 and Fig. 2, its params.yaml and executed notebooks
+
+The released files themselves are never copied into the repo (nor are the SB3 copies made of them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+from ssmdp.demo import REPO, dvc, scratch_copy
+from ssmdp.evaluate import METHODS
+from ssmdp.io import atomic_save
+
+#: The released attack file of each task whose observations fit gymnasium's v5 task.
+RELEASE_FILES = {
+    "Hopper-v5": "attack-ppo-hopper.model",
+    "HalfCheetah-v5": "attack-ppo-halfcheetah.model",
+    "Walker2d-v5": "attack-ppo-walker.model",
+}
+COLUMNS = ["task", "method", "episodes", "mean", "std", "attack_rate"]
+
+
+def paper_victim_params(raw: dict, release: Path, tasks: list[str]) -> dict:
+    """``raw`` (the repo's params.yaml) with ``tasks`` imported from the release directory."""
+    raw = yaml.safe_load(yaml.safe_dump(raw))  # a deep copy
+    raw["tasks"] = raw["frame_attack_tasks"] = list(tasks)
+    raw["source"] = {t: {"atla": str((release / RELEASE_FILES[t]).resolve())} for t in tasks}
+    return raw
+
+
+def collect(run_dir: Path, tasks: list[str]) -> pd.DataFrame:
+    """One row per task and method from the run's ``data/<task>/evaluate/summary.json``."""
+    rows = []
+    for task in tasks:
+        summary = json.loads((run_dir / "data" / task / "evaluate" / "summary.json").read_text())
+        rows += [{"task": task, "method": m, **{k: summary[m][k] for k in COLUMNS[2:]}} for m in METHODS]
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--release", required=True, type=Path, help="the folder of attack-ppo-*.model files")
+    ap.add_argument("--dest", default="/tmp/ssmdp-paper-victims", type=Path, help="scratch run directory")
+    ap.add_argument("--tasks", nargs="+", default=list(RELEASE_FILES), choices=list(RELEASE_FILES))
+    args = ap.parse_args()
+    missing = [
+        str(args.release / RELEASE_FILES[t])
+        for t in args.tasks
+        if not (args.release / RELEASE_FILES[t]).is_file()
+    ]
+    if missing:
+        sys.exit(f"released attack files not found: {', '.join(missing)} (clone ATLA_robust_RL; see README)")
+
+    dest = scratch_copy(args.dest)
+    params = paper_victim_params(yaml.safe_load((dest / "params.yaml").read_text()), args.release, args.tasks)
+    (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    print(f"running the pipeline on the released victims in {dest} ...", flush=True)
+    proc = dvc(["repro"], dest, capture=False)
+    if proc.returncode:
+        sys.exit(proc.returncode)
+
+    table = collect(dest, args.tasks)
+    atomic_save(REPO / "results" / "paper_victims.csv", lambda p: table.to_csv(p, index=False))
+    record = REPO / "results" / "paper_victims"
+    shutil.rmtree(record, ignore_errors=True)
+    shutil.copytree(dest / "executed", record / "executed")
+    for name in ("table1.md", "table1.csv", "fig2.png"):
+        shutil.copy2(dest / "results" / name, record / name)
+    shutil.copy2(dest / "params.yaml", record / "params.yaml")
+    print(table.to_string(index=False))
+    print(f"wrote {REPO / 'results' / 'paper_victims.csv'} and {record}/")
+
+
+if __name__ == "__main__":
+    main()
