@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import TASK, run_stage_notebook, tiny_params
+import yaml
+from conftest import REPO, TASK, run_stage_notebook, tiny_params
 from test_atla import FAKE_MODULE, RELEASE, _checkpoint, _save, fake_module, needs_release  # noqa: F401
 
 from ssmdp.atla import load_atla_attack
@@ -102,3 +103,25 @@ def test_released_hopper_imports_and_walks(tmp_path):
     metrics = import_victim(TASK, params, params.source[TASK], tmp_path / "victim")
     assert metrics["conversion_max_abs_diff"]["action"] <= 1e-6
     assert metrics["return_mean"] > 3000  # their victim still hops in Hopper-v5
+
+
+def test_paper_victims_run_imports_the_three_tasks_that_fit_v5(tmp_path):
+    from ssmdp.paper_victims import RELEASE_FILES, paper_victim_params
+
+    raw = yaml.safe_load((REPO / "params.yaml").read_text())
+    params = parse_params(paper_victim_params(raw, tmp_path, list(RELEASE_FILES)))
+    assert params.tasks == params.frame_attack_tasks == ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5"]
+    for task, name in RELEASE_FILES.items():
+        assert params.source[task] == AtlaSource(atla=str(tmp_path.resolve() / name))
+    assert params.gate == parse_params(raw).gate  # the rest: the repo's own paper-scale settings
+
+
+def test_paper_victims_refuses_a_missing_release(tmp_path, monkeypatch):
+    from ssmdp import paper_victims
+
+    monkeypatch.setattr(
+        sys, "argv", ["paper_victims", "--release", str(tmp_path), "--dest", str(tmp_path / "run")]
+    )
+    with pytest.raises(SystemExit, match=r"attack-ppo-hopper\.model"):
+        paper_victims.main()
+    assert not (tmp_path / "run").exists()
