@@ -43,14 +43,27 @@ class ObsNormalizer:
 
 
 class SB3Actor(nn.Module):
-    """The deterministic mean action of an SB3 actor-critic policy, as a plain module."""
+    """The deterministic mean action of an SB3 actor-critic policy with Gaussian actions.
+
+    The same tensor as ``policy.get_distribution(x).get_actions(deterministic=True)`` (the mode of
+    a diagonal Gaussian is its mean), without building a distribution object at every call, which
+    cost as much as the network itself at the rollout's batch sizes.
+    """
 
     def __init__(self, policy: nn.Module):
         super().__init__()
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+
+        if type(policy.action_dist) is not DiagGaussianDistribution:
+            raise TypeError(
+                f"SB3Actor needs a diagonal Gaussian policy, got {type(policy.action_dist).__name__}"
+            )
         self.policy = policy
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.policy.get_distribution(x).get_actions(deterministic=True)
+        p = self.policy
+        features = p.extract_features(x, p.pi_features_extractor)
+        return p.action_net(p.mlp_extractor.forward_actor(features))
 
 
 class Victim:

@@ -6,9 +6,10 @@ import shutil
 
 import numpy as np
 import pytest
+import torch
 from conftest import TASK
 
-from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, CheckpointError, Victim
+from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, CheckpointError, SB3Actor, Victim
 
 
 def test_shapes_and_batching(victim):
@@ -91,3 +92,21 @@ def test_victim_of_another_task(victim_dir):
 def test_unknown_task(victim_dir):
     with pytest.raises(ValueError, match="unknown task"):
         Victim.load(victim_dir, "Humanoid-v9")
+
+
+def test_sb3_actor_is_exactly_the_distribution_mode(victim_dir):
+    from stable_baselines3 import PPO
+
+    policy = PPO.load(victim_dir / MODEL_FILE, device="cpu").policy
+    x = torch.as_tensor(np.random.default_rng(4).normal(0, 3, (64, 11)).astype(np.float32))
+    with torch.no_grad():
+        expected = policy.get_distribution(x).get_actions(deterministic=True)
+        assert torch.equal(SB3Actor(policy)(x), expected)  # bit for bit: committed results rely on it
+
+
+def test_sb3_actor_refuses_a_discrete_policy(tmp_path):
+    from stable_baselines3 import PPO
+
+    policy = PPO("MlpPolicy", "CartPole-v1", device="cpu").policy
+    with pytest.raises(TypeError, match="diagonal Gaussian"):
+        SB3Actor(policy)
