@@ -137,7 +137,7 @@ sarsa:
 # beta* is chosen on those search episodes by `rule`: fewest_attacks_within picks the fewest
 # attacked steps among the betas whose return is within `tolerance` x (clean - OA) of OA's.
 tentative:
-  quantiles: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98]
+  quantiles: [0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98]
   episodes: 10
   rule: fewest_attacks_within
   tolerance: 0.05

@@ -56,10 +56,14 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
     return raw
 
 
-def scratch_copy(dest: str | Path, repo: str | Path = REPO) -> Path:
-    """Copy the repo's git-tracked files, minus its artefacts, to a fresh git repo at ``dest``."""
+def scratch_copy(dest: str | Path, repo: str | Path = REPO, keep_artefacts: bool = False) -> Path:
+    """Copy the repo's git-tracked files, minus its artefacts, to a fresh git repo at ``dest``.
+
+    With ``keep_artefacts``, an earlier copy's artefacts (and ``dvc.lock``) stay and only the code
+    and params are refreshed, so ``dvc repro`` there reruns just what changed since.
+    """
     repo, dest = Path(repo), Path(dest)
-    if dest.exists():
+    if dest.exists() and not keep_artefacts:
         shutil.rmtree(dest)
     files = subprocess.run(
         ["git", "ls-files", "-z"], cwd=repo, check=True, capture_output=True, text=True

@@ -1,6 +1,6 @@
 """The paper's own setting: every attack of the pipeline on the victims Zhang et al. released.
 
-    python -m ssmdp.paper_victims --release <ATLA_robust_RL>/src/models/atla_release/PPO
+    python -m ssmdp.paper_victims --release <ATLA_robust_RL>/src/models/atla_release/PPO [--resume]
 
 Copies the repo's code to a scratch directory, sets ``source.<task>: {atla: attack-ppo-*.model}``
 for Hopper, HalfCheetah and Walker2d (Ant's release has MuJoCo 1.5's 111-dim observations, which
@@ -60,6 +60,11 @@ def main() -> None:
     ap.add_argument("--release", required=True, type=Path, help="the folder of attack-ppo-*.model files")
     ap.add_argument("--dest", default="/tmp/ssmdp-paper-victims", type=Path, help="scratch run directory")
     ap.add_argument("--tasks", nargs="+", default=list(RELEASE_FILES), choices=list(RELEASE_FILES))
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep an earlier run's artefacts in --dest: dvc repro reruns only what changed since",
+    )
     args = ap.parse_args()
     missing = [
         str(args.release / RELEASE_FILES[t])
@@ -69,7 +74,7 @@ def main() -> None:
     if missing:
         sys.exit(f"released attack files not found: {', '.join(missing)} (clone ATLA_robust_RL; see README)")
 
-    dest = scratch_copy(args.dest)
+    dest = scratch_copy(args.dest, keep_artefacts=args.resume)
     params = paper_victim_params(yaml.safe_load((dest / "params.yaml").read_text()), args.release, args.tasks)
     (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     print(f"running the pipeline on the released victims in {dest} ...", flush=True)
