@@ -164,14 +164,17 @@ gate:
     activation: tanh
   attack_cost: 0.0
   show_delta: false
-  init_attack_prob: 0.95
+  # The deterministic gate still always attacks at the start for any value > 0.5; lower values
+  # only explore more. On Hopper, 0.95 never left "always attack" in 500 k steps; 0.7 did
+  # (results/experiments/gate_hopper/).
+  init_attack_prob: 0.7
   eval_every: 100000
   selection_episodes: 10
   timesteps:
     Hopper-v5: 500000
     HalfCheetah-v5: 500000
     Walker2d-v5: 500000
-    Ant-v5: 300000          # shorter: the session's compute budget
+    Ant-v5: 500000
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:
