@@ -1,9 +1,10 @@
-"""Print the README's result tables (markdown) from the committed stage metrics.
+"""Print the README's result tables (markdown) from committed artefacts and nothing else.
 
     python tools/results_tables.py
 
-Until the report stage (Table 1, Fig. 2) exists, this is how the README's numbers are made: from
-``data/<task>/{victim,adversary}/metrics.json`` and nothing else.
+The victim and adversary tables come from ``data/<task>/{victim,adversary}/metrics.json``, the
+released-victims table from ``results/paper_victims.csv`` beside the paper's Table 1
+(``references/paper_table1.csv``). Table 1 itself is the report stage's ``results/table1.md``.
 """
 
 from __future__ import annotations
@@ -11,7 +12,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pandas as pd
+
 from ssmdp.config import load_params
+from ssmdp.report import ROWS
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -46,6 +50,24 @@ def main() -> None:
                 f"| {task} | {m['epsilon']} | {_cell(m['none'])} | {_cell(m['random_attack'])} | "
                 f"{_cell(m['optimal_attack'])} | {m['timesteps']:,} | {m['wall_seconds'] / 60:.1f} |"
             )
+
+    released = ROOT / "results" / "paper_victims.csv"
+    if released.is_file():
+        print()
+        paper_victims_table(
+            pd.read_csv(released), pd.read_csv(ROOT / "references" / "paper_table1.csv", comment="#")
+        )
+
+
+def paper_victims_table(ours: pd.DataFrame, paper: pd.DataFrame) -> None:
+    """Zhang et al.'s released victims under every attack, here and in the paper's Table 1."""
+    print("| task | method | released victim, here (rate) | paper's Table 1 |")
+    print("|---|---|---|---|")
+    for row in ours.itertuples():
+        p = paper[(paper["task"] == row.task) & (paper["method"] == row.method)]
+        theirs = f"{p['mean'].iloc[0]:,.1f} ± {p['std'].iloc[0]:,.1f}" if len(p) else "—"
+        rate = f" ({row.attack_rate:.3f})" if row.method != "none" else ""
+        print(f"| {row.task} | {ROWS[row.method]} | {row.mean:,.1f} ± {row.std:,.1f}{rate} | {theirs} |")
 
 
 if __name__ == "__main__":
