@@ -9,7 +9,8 @@ stages import the released models, every later stage runs on them unchanged, at 
 paper-scale settings. Then it writes, in the repo:
 
 * ``results/paper_victims.csv`` — ``task, method, episodes, mean, std, attack_rate``
-* ``results/paper_victims/`` — the run's Table 1 and Fig. 2, its params.yaml and executed notebooks
+* ``results/paper_victims/`` — the run's Table 1 and Fig. 2, its params.yaml, executed notebooks
+  and every artefact but the models (metrics, sweeps, episodes)
 
 The released files themselves are never copied into the repo (nor are the SB3 copies made of them).
 """
@@ -36,6 +37,8 @@ RELEASE_FILES = {
     "Walker2d-v5": "attack-ppo-walker.model",
 }
 COLUMNS = ["task", "method", "episodes", "mean", "std", "attack_rate"]
+#: Not copied into the repo's record of the run.
+MODEL_FILES = ("*.zip", "*.pkl", "*.pt", ".*")
 
 
 def paper_victim_params(raw: dict, release: Path, tasks: list[str]) -> dict:
@@ -87,6 +90,9 @@ def main() -> None:
     record = REPO / "results" / "paper_victims"
     shutil.rmtree(record, ignore_errors=True)
     shutil.copytree(dest / "executed", record / "executed")
+    # Every small artefact too (metrics, sweeps, episodes), but no model: the SB3 copies of the
+    # released models are theirs, and stay out of the repo like the release itself.
+    shutil.copytree(dest / "data", record / "data", ignore=shutil.ignore_patterns(*MODEL_FILES))
     for name in ("table1.md", "table1.csv", "fig2.png"):
         shutil.copy2(dest / "results" / name, record / name)
     shutil.copy2(dest / "params.yaml", record / "params.yaml")
