@@ -203,8 +203,11 @@ result.metrics""",
 fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
 history.plot(x="step", y=["td_loss", "robust_loss"], logy=True, ax=a, title="fit")
 b.scatter(result.heldout_returns, result.heldout_q, s=2, alpha=0.3)
-b.set(xlabel="measured discounted return-to-go", ylabel="Q′(x, π(x))",
-      title=f"held-out episodes: Pearson {result.metrics['quality']['pearson']:.3f}")
+b.set(
+    xlabel="measured discounted return-to-go",
+    ylabel="Q′(x, π(x))",
+    title=f"held-out episodes: Pearson {result.metrics['quality']['pearson']:.3f}",
+)
 fig.tight_layout()
 atomic_save(out / "fit.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
         ),
@@ -250,8 +253,16 @@ fig, ax = plt.subplots(figsize=(5, 3.5))
 sns.lineplot(data=finite, x="attack_rate", y="return_mean", marker="o", ax=ax, label="TFA, β grid")
 ax.axhline(choice["search_clean_return"], ls=":", c="k", label="clean (β = +∞)")
 ax.axhline(choice["search_optimal_attack_return"], ls="--", c="r", label="Optimal Attack (β = −∞)")
-ax.scatter([choice["attack_rate"]], [choice["return_mean"]], s=120, marker="*", c="gold", zorder=5,
-           edgecolor="k", label="β*")
+ax.scatter(
+    [choice["attack_rate"]],
+    [choice["return_mean"]],
+    s=120,
+    marker="*",
+    c="gold",
+    zorder=5,
+    edgecolor="k",
+    label="β*",
+)
 ax.set(title=f"{task} (search episodes)", xlabel="fraction of attacked steps", ylabel="return")
 ax.legend(fontsize=7)
 fig.tight_layout()
