@@ -169,7 +169,9 @@ def test_victim_normalizes_and_acts_like_their_code(tmp_path, fake_module, legac
     expected_a = np.clip(_mlp(ckpt["policy_model"], x.astype(np.float64)), -1, 1)  # Hopper's box is [−1, 1]³
     a = victim.act(x)
     assert a.shape == (64, 3) and a.dtype == np.float32
-    np.testing.assert_allclose(a, expected_a, atol=1e-5)
+    # A float32 network against a float64 reference whose pre-clip outputs reach ~24: rounding
+    # alone is a few 1e-6, and once in a full-suite run exceeded 1e-5.
+    np.testing.assert_allclose(a, expected_a, atol=1e-4)
     assert (np.abs(expected_a) == 1).any() and (np.abs(expected_a) < 1).any()  # both branches exercised
 
 
