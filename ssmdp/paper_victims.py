@@ -86,16 +86,19 @@ def main() -> None:
         sys.exit(proc.returncode)
 
     table = collect(dest, args.tasks)
-    atomic_save(REPO / "results" / "paper_victims.csv", lambda p: table.to_csv(p, index=False))
     record = REPO / "results" / "paper_victims"
-    shutil.rmtree(record, ignore_errors=True)
-    shutil.copytree(dest / "executed", record / "executed")
+    staging = record.with_name(".paper_victims.tmp")  # assembled aside, then swapped in whole
+    shutil.rmtree(staging, ignore_errors=True)
+    shutil.copytree(dest / "executed", staging / "executed")
     # Every small artefact too (metrics, sweeps, episodes), but no model: the SB3 copies of the
     # released models are theirs, and stay out of the repo like the release itself.
-    shutil.copytree(dest / "data", record / "data", ignore=shutil.ignore_patterns(*MODEL_FILES))
+    shutil.copytree(dest / "data", staging / "data", ignore=shutil.ignore_patterns(*MODEL_FILES))
     for name in ("table1.md", "table1.csv", "fig2.png"):
-        shutil.copy2(dest / "results" / name, record / name)
-    shutil.copy2(dest / "params.yaml", record / "params.yaml")
+        shutil.copy2(dest / "results" / name, staging / name)
+    shutil.copy2(dest / "params.yaml", staging / "params.yaml")
+    shutil.rmtree(record, ignore_errors=True)
+    staging.rename(record)
+    atomic_save(REPO / "results" / "paper_victims.csv", lambda p: table.to_csv(p, index=False))
     print(table.to_string(index=False))
     print(f"wrote {REPO / 'results' / 'paper_victims.csv'} and {record}/")
 
