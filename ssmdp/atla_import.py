@@ -66,7 +66,7 @@ def _sb3_copy(network: AtlaMLP, env: VecEnv) -> PPO:
 
 
 def _probe_observations(victim: Victim, n: int = 512, seed: int = 0) -> np.ndarray:
-    """Raw observations spread around the normalizer's statistics (up to ±3 σ and beyond the clip)."""
+    """Raw observations around the normalizer's mean, 3 σ spread (some beyond the clip of x)."""
     rng = np.random.default_rng(seed)
     z = rng.normal(scale=3.0, size=(n, victim.obs_dim))
     return (victim.normalizer.mean + z * victim.normalizer.scale).astype(np.float32)
