@@ -36,9 +36,12 @@ def main() -> None:
     for task in tasks:
         m = _load(task, "victim")
         if m:
+            speed = (
+                f"{m['env_steps_per_second']:,.0f}" if "env_steps_per_second" in m else m.get("source", "")
+            )
             print(
                 f"| {task} | {m['return_mean']:,.0f} ± {m['return_std']:,.0f} | {m['timesteps']:,} | "
-                f"{m['best_timesteps']:,} | {m['wall_seconds'] / 60:.1f} | {m['env_steps_per_second']:,.0f} |"
+                f"{m['best_timesteps']:,} | {m['wall_seconds'] / 60:.1f} | {speed} |"
             )
     print()
     print("| task | ε | clean | random attack | Optimal Attack | timesteps (all runs) | wall (min) |")
