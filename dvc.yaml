@@ -13,6 +13,7 @@ stages:
         -k python3 --log-output --no-progress-bar -p task ${item}
       deps:
         - notebooks/01_victim.ipynb
+        - ssmdp/adversary_training.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
         - ssmdp/attacks.py

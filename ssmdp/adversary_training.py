@@ -84,11 +84,26 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
     curve = pd.concat(curves, ignore_index=True)
     atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
 
+    record = {
+        "scan": runs,
+        "kept_run": kept,
+        "timesteps": sum(r["timesteps"] for r in runs),
+        "wall_seconds": wall,
+    }
+    return evaluate_adversary(task, params, victim, out_dir, record)
+
+
+def evaluate_adversary(task: str, params: Params, victim: Victim, out_dir: Path, record: dict) -> dict:
+    """Reload the adversary in ``out_dir`` as any later stage will, measure the victim on the
+    ``seeds.evaluation`` episodes clean, under :class:`RandomAttack` and under it, and write
+    ``metrics.json``: those results, then ``record`` (how the adversary was made). Returns it."""
+    eps = params.epsilon[task]
     # Write the ε first: OptimalAttack.load refuses an adversary whose ε is not recorded.
     metrics = {"task": task, "epsilon": eps}
     write_json(out_dir / "metrics.json", metrics)
     attack = OptimalAttack.load(out_dir, eps, victim.obs_dim)
-    seeds = episode_seeds(params.seeds.evaluation, s.final_episodes)
+    episodes = params.adversary.final_episodes
+    seeds = episode_seeds(params.seeds.evaluation, episodes)
     n = params.rollout_envs
     clean = rollout(victim, task, seeds, n_envs=n).summary()
     noise = rollout(
@@ -97,15 +112,12 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
     optimal = rollout(victim, task, seeds, adversary=attack, n_envs=n).summary()
     metrics.update(
         {
-            "episodes": s.final_episodes,
+            "episodes": episodes,
             "episode_seeds": "seeds.evaluation",
             "none": clean,
             "random_attack": noise,
             "optimal_attack": optimal,
-            "scan": runs,
-            "kept_run": kept,
-            "timesteps": sum(r["timesteps"] for r in runs),
-            "wall_seconds": wall,
+            **record,
         }
     )
     write_json(out_dir / "metrics.json", metrics)

@@ -28,8 +28,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
+from ssmdp.adversary_training import evaluate_adversary
 from ssmdp.atla import AtlaMLP, load_atla_attack
-from ssmdp.attacks import OptimalAttack, RandomAttack
+from ssmdp.attacks import OptimalAttack
 from ssmdp.config import AtlaSource, Params, episode_seeds
 from ssmdp.envs import check_task, make_env
 from ssmdp.io import atomic_save, write_json
@@ -119,8 +120,9 @@ def import_victim(task: str, params: Params, source: AtlaSource, out_dir: str | 
     venv.obs_rms.var = np.square(victim.normalizer.scale)
     copy = Victim.from_sb3(model, venv.obs_rms, venv.clip_obs, venv.epsilon)
     obs = _probe_observations(victim)
-    x_diff = _max_diff(copy.normalize(obs), victim.normalize(obs), "normalizer", path)
-    a_diff = _max_diff(copy.act(victim.normalize(obs)), victim.act(victim.normalize(obs)), "policy", path)
+    x = victim.normalize(obs)
+    x_diff = _max_diff(copy.normalize(obs), x, "normalizer", path)
+    a_diff = _max_diff(copy.act(x), victim.act(x), "policy", path)
     atomic_save(out_dir / MODEL_FILE, model.save)
     atomic_save(out_dir / VECNORMALIZE_FILE, venv.save)
     venv.close()
@@ -184,50 +186,31 @@ def import_adversary(
     out_dir.mkdir(parents=True, exist_ok=True)
 
     model = _sb3_copy(attack.actor, SAMDP(make_vec_env(task, n_envs=1), victim, eps))
-    delta_diff = _max_diff(
-        OptimalAttack(SB3Actor(model.policy), eps, victim.obs_dim).perturb(x),
-        attack.perturb(x),
-        "adversary",
-        path,
-    )
+    copy = OptimalAttack(SB3Actor(model.policy), eps, victim.obs_dim)
+    delta_diff = _max_diff(copy.perturb(x), attack.perturb(x), "adversary", path)
     atomic_save(out_dir / MODEL_FILE, model.save)
-    # OptimalAttack.load reads the ε an adversary is for from metrics.json, so it is written first.
-    metrics: dict = {"task": task, "epsilon": eps}
-    write_json(out_dir / "metrics.json", metrics)
-    attack = OptimalAttack.load(out_dir, eps, victim.obs_dim)
 
-    s, n = params.adversary, params.rollout_envs
+    s = params.adversary
     sel_seeds = episode_seeds(params.seeds.adversary_selection, s.selection_episodes)
-    sel = rollout(victim, task, sel_seeds, adversary=attack, n_envs=n).summary()
-    seeds = episode_seeds(params.seeds.evaluation, s.final_episodes)
-    clean = rollout(victim, task, seeds, n_envs=n).summary()
-    noise = rollout(victim, task, seeds, adversary=RandomAttack(eps, seed=params.seeds.train), n_envs=n)
-    optimal = rollout(victim, task, seeds, adversary=attack, n_envs=n).summary()
+    sel = rollout(victim, task, sel_seeds, adversary=copy, n_envs=params.rollout_envs).summary()
     wall = time.perf_counter() - t0
     curve = _selection_curve(sel["mean"], sel, wall, run=0)
     atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+    source_name = f"atla: {path.name}"
     run = {
         "run": 0,
-        "source": f"atla: {path.name}",
+        "source": source_name,
         "best_selection_return": sel["mean"],
         "best_timesteps": 0,
         "timesteps": 0,
         "wall_seconds": wall,
     }
-    metrics.update(
-        {
-            "source": f"atla: {path.name}",
-            "episodes": s.final_episodes,
-            "episode_seeds": "seeds.evaluation",
-            "none": clean,
-            "random_attack": noise.summary(),
-            "optimal_attack": optimal,
-            "scan": [run],
-            "kept_run": 0,
-            "timesteps": 0,
-            "wall_seconds": wall,
-            "conversion_max_abs_diff": {"delta": delta_diff},
-        }
-    )
-    write_json(out_dir / "metrics.json", metrics)
-    return metrics
+    record = {
+        "source": source_name,
+        "scan": [run],
+        "kept_run": 0,
+        "timesteps": 0,
+        "wall_seconds": wall,
+        "conversion_max_abs_diff": {"delta": delta_diff},
+    }
+    return evaluate_adversary(task, params, victim, out_dir, record)
