@@ -24,6 +24,7 @@ stages:
         - ssmdp/rollout.py
         - ssmdp/victim.py
         - ssmdp/victim_training.py
+        - ssmdp/warm_start.py
       params:
         - source.${item}
         - epsilon.${item}
@@ -78,16 +79,20 @@ stages:
         - ssmdp/ppo.py
         - ssmdp/rollout.py
         - ssmdp/victim.py
+        - ssmdp/warm_start.py
       params:
         - source.${item}
         - epsilon.${item}
         - seeds.train
         - seeds.adversary_selection
+        - seeds.distill
         - seeds.evaluation
         - rollout_envs
         - torch_threads
         - adversary.ppo
         - adversary.scan.${item}
+        - adversary.warm_start.${item}
+        - adversary.distill
         - adversary.eval_every
         - adversary.selection_episodes
         - adversary.final_episodes

@@ -32,6 +32,7 @@ seeds:
   sarsa: 300000
   search: 400000
   gate_selection: 500000
+  distill: 600000
   evaluation: 900000
 
 # Parallel episodes in every evaluation rollout (one batched forward pass per step).
@@ -104,6 +105,22 @@ adversary:
     HalfCheetah-v5: [{learning_rate: 1.0e-3}, {learning_rate: 3.0e-3}]
     Walker2d-v5: [{learning_rate: 3.0e-4}, {learning_rate: 5.0e-4}]
     Ant-v5: [{learning_rate: 1.0e-3}, {learning_rate: 2.0e-3}]
+  # Per task, whether every scan run starts from a greedy gradient attack distilled into h's policy
+  # (ssmdp.warm_start) instead of from scratch. Ant's runs from scratch stayed near 400 for 2.5 M
+  # steps (session 2: kept 476 on the evaluation episodes), while the greedy attack alone gets the
+  # victim below 100 on its own episodes; PPO then improves on the distilled start.
+  warm_start:
+    Hopper-v5: false
+    HalfCheetah-v5: false
+    Walker2d-v5: false
+    Ant-v5: true
+  distill:
+    pgd_steps: 10           # the teacher: sign-gradient ascent on the victim's control effort
+    rounds: 4               # DAgger: round 0 on the teacher's episodes, then on the student's
+    episodes: 48            # seeds.distill episodes per round
+    iterations: 4000        # Adam steps per round, on all the states gathered so far
+    learning_rate: 1.0e-3
+    batch_size: 256
   eval_every: 100000
   selection_episodes: 10
   final_episodes: 50
@@ -137,7 +154,7 @@ sarsa:
 # beta* is chosen on those search episodes by `rule`: fewest_attacks_within picks the fewest
 # attacked steps among the betas whose return is within `tolerance` x (clean - OA) of OA's.
 tentative:
-  quantiles: [0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98]
+  quantiles: [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98]
   episodes: 10
   rule: fewest_attacks_within
   tolerance: 0.05
@@ -169,7 +186,10 @@ gate:
   # (results/experiments/gate_hopper/).
   init_attack_prob: 0.7
   eval_every: 100000
-  selection_episodes: 10
+  # As many as the evaluation has: gated returns can be bimodal (on Walker2d, a rare skipped step
+  # lets the walker recover, ~+4,300), and 10 episodes hide a 2 % recovery rate (session 2's
+  # Walker2d gate: 543 on 10 selection episodes, 635 on the evaluation's 50).
+  selection_episodes: 50
   timesteps:
     Hopper-v5: 500000
     HalfCheetah-v5: 500000

@@ -1,5 +1,8 @@
 """Training the Optimal Attack h: SB3 PPO in the SA-MDP against a frozen victim, with a small scan.
 
+A task's scan runs may start from a distilled greedy attack (``adversary.warm_start``,
+:mod:`ssmdp.warm_start`) instead of from scratch; that start is then scored as a candidate too.
+
 Each scan run keeps its best checkpoint on the ``seeds.adversary_selection`` episodes (the victim's
 mean return under the attack, lower is better); the run whose best is lowest is kept. The reported
 numbers are then measured on ``seeds.evaluation`` episodes, which took no part in any choice.
@@ -25,6 +28,7 @@ from ssmdp.mdp import SAMDP
 from ssmdp.ppo import SelectBest, build_ppo
 from ssmdp.rollout import rollout
 from ssmdp.victim import SB3Actor, Victim
+from ssmdp.warm_start import EffortPGD, distill
 
 MODEL_FILE = "model.zip"
 
@@ -62,9 +66,16 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
                 gamma=ppo.gamma,
             )
             model = build_ppo(ppo, venv, seed=params.seeds.train)
-            run_path = Path(scratch) / f"run{i}.zip"
-            select = SelectBest(s.eval_every, evaluate, lambda m, p=run_path: m.save(p))
             run_t0 = time.perf_counter()
+            warm = s.warm_start[task]
+            if warm:
+                teacher = EffortPGD(victim, eps, s.distill.pgd_steps, seed=params.seeds.train)
+                distilled = distill(
+                    model, victim, task, teacher, s.distill, params.seeds.distill, params.rollout_envs
+                )
+            run_path = Path(scratch) / f"run{i}.zip"
+            # A distilled start is a candidate too: PPO's first updates can make it worse.
+            select = SelectBest(s.eval_every, evaluate, lambda m, p=run_path: m.save(p), include_start=warm)
             model.learn(total_timesteps=s.timesteps[task], callback=select)
             venv.close()
             runs.append(
@@ -75,6 +86,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
                     "best_timesteps": select.selection.best_step,
                     "timesteps": int(model.num_timesteps),
                     "wall_seconds": time.perf_counter() - run_t0,
+                    **({"distill": distilled} if warm else {}),
                 }
             )
             curves.append(pd.DataFrame(select.selection.curve).assign(run=i))

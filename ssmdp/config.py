@@ -47,6 +47,7 @@ class Seeds(_Strict):
     sarsa: NonNegativeInt  # episodes Robust Sarsa fits on and is checked on
     search: NonNegativeInt  # episodes of the β search
     gate_selection: NonNegativeInt  # episodes that pick the gate checkpoint
+    distill: NonNegativeInt  # episodes a warm start of the adversary is distilled on
     evaluation: NonNegativeInt  # the evaluation episodes of every method, used for nothing else
 
     @model_validator(mode="after")
@@ -123,12 +124,35 @@ class VictimSettings(_Strict):
         return self
 
 
+class DistillSettings(_Strict):
+    """The warm start of h (:mod:`ssmdp.warm_start`): a greedy PGD attack distilled by DAgger."""
+
+    pgd_steps: PositiveInt  # sign-gradient steps of the greedy teacher, each ε/4
+    rounds: PositiveInt  # round 0 on the teacher's own episodes, then on the student's
+    episodes: PositiveInt  # seeds.distill episodes per round
+    iterations: PositiveInt  # Adam steps per round, on all states gathered so far
+    learning_rate: PositiveFloat
+    batch_size: PositiveInt
+
+    @model_validator(mode="after")
+    def _seeds_fit(self) -> DistillSettings:
+        if self.rounds * self.episodes > SEED_SPAN:
+            raise ValueError(
+                f"rounds x episodes = {self.rounds * self.episodes} exceeds {SEED_SPAN}, "
+                "the episodes one seed base has"
+            )
+        return self
+
+
 class AdversarySettings(_Strict):
     """The Optimal Attack h: PPO in the SA-MDP, a small per-task scan over overrides of ``ppo``."""
 
     ppo: PPOSettings
     # per task, the scan's runs; each entry overrides some ppo keys
     scan: dict[str, Annotated[list[dict[str, float]], Field(min_length=1)]]
+    # per task, whether every scan run starts from `distill`'s warm start instead of from scratch
+    warm_start: dict[str, bool]
+    distill: DistillSettings
     eval_every: PositiveInt
     selection_episodes: PositiveInt
     final_episodes: PositiveInt
@@ -250,6 +274,7 @@ class Params(_Strict):
             ("victim.overrides", self.victim.overrides),
             ("adversary.scan", self.adversary.scan),
             ("adversary.timesteps", self.adversary.timesteps),
+            ("adversary.warm_start", self.adversary.warm_start),
             ("gate.timesteps", self.gate.timesteps),
         )
         for section, table in per_task:

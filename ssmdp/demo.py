@@ -40,6 +40,8 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
     for stage in ("victim", "adversary"):
         raw[stage]["final_episodes"] = 2
     raw["adversary"]["scan"] = {task: raw["adversary"]["scan"][task][:2]}
+    raw["adversary"]["warm_start"] = {task: raw["adversary"]["warm_start"][task]}
+    raw["adversary"]["distill"].update(pgd_steps=2, rounds=2, episodes=2, iterations=20, batch_size=32)
     if "sarsa" in raw:
         raw["sarsa"].update(
             hidden=[16, 16],

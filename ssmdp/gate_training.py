@@ -42,13 +42,6 @@ def bias_towards_attack(policy: torch.nn.Module, attack_prob: float) -> None:
         head.bias[1] = float(np.log(attack_prob / (1.0 - attack_prob)))
 
 
-class _SelectFromStart(SelectBest):
-    """Also score the untrained gate, so the kept checkpoint is never worse than the start (≈ OA)."""
-
-    def _on_training_start(self) -> None:
-        self.check()
-
-
 def train_gate(
     task: str, params: Params, victim_dir: str | Path, adversary_dir: str | Path, out_dir: str | Path
 ) -> dict:
@@ -88,7 +81,10 @@ def train_gate(
             "attack_rate": summary["attack_rate"],
         }
 
-    select = _SelectFromStart(s.eval_every, evaluate, lambda m: atomic_save(out_dir / MODEL_FILE, m.save))
+    # The untrained gate is scored too, so the kept checkpoint is never worse than the start (≈ OA).
+    select = SelectBest(
+        s.eval_every, evaluate, lambda m: atomic_save(out_dir / MODEL_FILE, m.save), include_start=True
+    )
     t0 = time.perf_counter()
     model.learn(total_timesteps=s.timesteps[task], callback=select)
     wall = time.perf_counter() - t0

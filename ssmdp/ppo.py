@@ -65,16 +65,29 @@ class SelectBest(BaseCallback):
         every: env steps between evaluations (rounded up to whole rollouts).
         evaluate: model → dict with at least ``score`` (lower is better); the whole dict is logged.
         save: called with the model whenever it is the best so far.
+        include_start: also score the model before training, so that a start chosen on purpose
+            (the gate's "always attack", a distilled adversary) is kept if training never beats it.
     """
 
-    def __init__(self, every: int, evaluate: Callable[[PPO], dict], save: Callable[[PPO], None]):
+    def __init__(
+        self,
+        every: int,
+        evaluate: Callable[[PPO], dict],
+        save: Callable[[PPO], None],
+        include_start: bool = False,
+    ):
         super().__init__()
         self.every = every
         self.evaluate = evaluate
         self.save = save
+        self.include_start = include_start
         self.selection = Selection()
         self._next = every
         self._t0 = time.perf_counter()
+
+    def _on_training_start(self) -> None:
+        if self.include_start:
+            self.check()
 
     def _on_step(self) -> bool:
         return True

@@ -25,6 +25,7 @@ Choices where the paper leaves room:
 from __future__ import annotations
 
 import copy
+import io
 import pickle
 import zipfile
 from collections.abc import Sequence
@@ -41,7 +42,7 @@ from ssmdp.io import atomic_save
 from ssmdp.rollout import Step, rollout
 from ssmdp.victim import CheckpointError, Victim
 
-#: q_quality leaves out the states of a truncated episode whose missing tail (the reward after the
+#: comparable_states leaves out the states of a truncated episode whose missing tail (the reward after the
 #: time limit) would weigh more than this share of their return-to-go.
 TRUNCATION_TAIL = 0.01
 
@@ -332,41 +333,54 @@ def returns_to_go(transitions: Transitions, gamma: float) -> np.ndarray:
     return out
 
 
-def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int | None = None) -> dict:
-    """How well Q′(x, π(x)) tracks the measured discounted return-to-go G of each state.
+def _truncation_horizon(gamma: float, horizon: int | None) -> int:
+    if not 0 < gamma < 1:
+        raise ValueError(f"gamma must be in (0, 1), got {gamma}")
+    if horizon is None:
+        return int(np.ceil(np.log(TRUNCATION_TAIL) / np.log(gamma)))
+    if horizon < 0:
+        raise ValueError(f"horizon must be >= 0, got {horizon}")
+    return horizon
+
+
+def comparable_states(transitions: Transitions, gamma: float, horizon: int | None = None) -> np.ndarray:
+    """Mask of the states whose measured discounted return-to-go G is a fair target for Q′.
 
     The data are the victim's own deterministic transitions, so Q′(x, π(x)) = Q′(x, action). G of a
     truncated episode misses the reward after the time limit, about γ^k of the return k steps before
     it, while Q′ (which bootstraps through truncations) does not; so the last ``horizon`` steps of
     every truncated episode are left out. The default, ⌈ln(TRUNCATION_TAIL) / ln γ⌉ (459 for γ = 0.99),
     keeps that bias under 1 %: dropping only 1/(1 − γ) steps would leave up to e⁻¹ ≈ 37 % at the
-    boundary, which on a victim that never falls swamps Q′'s own error. Terminated episodes are used
+    boundary, which on a victim that never falls swamps Q′'s own error. Terminated episodes are kept
     whole; an episode counts as truncated if its last row is not terminal.
-
-    Returns:
-        ``pearson`` and ``spearman`` correlation of Q′ with G, ``mae`` = mean |Q′ − G|, ``bias`` =
-        mean (Q′ − G), ``n`` = states compared, and the ``horizon`` used.
     """
-    if not 0 < gamma < 1:
-        raise ValueError(f"gamma must be in (0, 1), got {gamma}")
-    if horizon is None:
-        horizon = int(np.ceil(np.log(TRUNCATION_TAIL) / np.log(gamma)))
-    elif horizon < 0:
-        raise ValueError(f"horizon must be >= 0, got {horizon}")
-    g = returns_to_go(transitions, gamma)
+    horizon = _truncation_horizon(gamma, horizon)
     keep = np.ones(len(transitions), dtype=bool)
     ends = np.flatnonzero(transitions.episode_ends())
     starts = np.concatenate([[0], ends[:-1] + 1])
     for start, end in zip(starts, ends, strict=True):
         if not transitions.terminal[end]:
             keep[max(start, end + 1 - horizon) : end + 1] = False
+    return keep
+
+
+def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int | None = None) -> dict:
+    """How well Q′(x, π(x)) tracks the measured discounted return-to-go G on the
+    :func:`comparable_states` of ``transitions``.
+
+    Returns:
+        ``pearson`` and ``spearman`` correlation of Q′ with G, ``mae`` = mean |Q′ − G|, ``bias`` =
+        mean (Q′ − G), ``n`` = states compared, and the ``horizon`` used.
+    """
+    horizon = _truncation_horizon(gamma, horizon)
+    keep = comparable_states(transitions, gamma, horizon)
     if keep.sum() < 2:
         raise ValueError(
             f"q_quality: only {keep.sum()} states left after dropping the last {horizon} steps of "
             "truncated episodes; collect longer or more episodes"
         )
     pred = q_values(q, transitions.x[keep], transitions.action[keep]).astype(np.float64)
-    g = g[keep]
+    g = returns_to_go(transitions, gamma)[keep]
     return {
         "pearson": _pearson(pred, g),
         "spearman": _pearson(_ranks(pred), _ranks(g)),
@@ -398,7 +412,11 @@ def save_q(q: QNetwork, path: str | Path) -> Path:
         "act_dim": q.act_dim,
         "hidden": list(q.hidden),
     }
-    return atomic_save(path, lambda p: torch.save(payload, p))
+    # Through memory: torch.save names the archive inside the file after the file it writes, so
+    # saving straight to atomic_save's random temporary name would make every save's bytes differ.
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    return atomic_save(path, lambda p: p.write_bytes(buffer.getvalue()))
 
 
 def load_q(path: str | Path, obs_dim: int | None = None, act_dim: int | None = None) -> QNetwork:

@@ -11,7 +11,15 @@ import torch
 
 from ssmdp.config import Params, episode_seeds
 from ssmdp.io import write_json
-from ssmdp.sarsa import collect_transitions, fit_robust_sarsa, q_quality, q_values, returns_to_go, save_q
+from ssmdp.sarsa import (
+    collect_transitions,
+    comparable_states,
+    fit_robust_sarsa,
+    q_quality,
+    q_values,
+    returns_to_go,
+    save_q,
+)
 from ssmdp.victim import Victim
 
 Q_FILE = "q.pt"
@@ -21,8 +29,10 @@ Q_FILE = "q.pt"
 class SarsaResult:
     metrics: dict
     history: list[dict]
-    heldout_returns: np.ndarray  # measured discounted return-to-go of each held-out state
-    heldout_q: np.ndarray  # Q′(x, π(x)) there
+    # The held-out states q_quality compares (sarsa.comparable_states): their measured discounted
+    # return-to-go and Q′(x, π(x)) there.
+    heldout_returns: np.ndarray
+    heldout_q: np.ndarray
 
 
 def train_sarsa(task: str, params: Params, victim_dir: str | Path, out_dir: str | Path) -> SarsaResult:
@@ -54,6 +64,10 @@ def train_sarsa(task: str, params: Params, victim_dir: str | Path, out_dir: str 
         "fit_seconds": fit_seconds,
     }
     write_json(out_dir / "metrics.json", metrics)
+    keep = comparable_states(heldout, s.gamma)
     return SarsaResult(
-        metrics, history, returns_to_go(heldout, s.gamma), q_values(q, heldout.x, heldout.action)
+        metrics,
+        history,
+        returns_to_go(heldout, s.gamma)[keep],
+        q_values(q, heldout.x[keep], heldout.action[keep]),
     )

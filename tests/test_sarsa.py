@@ -21,6 +21,7 @@ from ssmdp.sarsa import (
     Transitions,
     _ranks,
     collect_transitions,
+    comparable_states,
     fit_robust_sarsa,
     interval_bounds,
     load_q,
@@ -279,6 +280,8 @@ def test_q_quality_drops_the_tail_of_truncated_episodes_only():
     assert (res["horizon"], res["n"]) == (44, 60 + 16)  # the truncated episode loses its last 44
     assert res["pearson"] == pytest.approx(1.0) and res["spearman"] == pytest.approx(1.0)
     assert res["mae"] == pytest.approx(0.0, abs=1e-5)
+    keep = comparable_states(t, gamma)  # the states the notebook's scatter shows
+    assert keep[:60].all() and keep[60:76].all() and not keep[76:].any()
     assert q_quality(_Lookup(g), t, gamma, horizon=10)["n"] == 110
     assert q_quality(_Lookup(g), t, gamma, horizon=0)["n"] == 120
     with pytest.raises(ValueError, match="only 0 states"):
@@ -318,6 +321,9 @@ def test_save_load_round_trip(tmp_path):
     assert loaded.hidden == [16, 8]
     x, a = np.random.default_rng(0).normal(size=(5, 11)), np.random.default_rng(1).normal(size=(5, 3))
     np.testing.assert_array_equal(q_values(loaded, x, a), q_values(q, x, a))
+    # The same network gives the same bytes (DVC hashes them), whatever temporary name the save used.
+    again = save_q(q, tmp_path / "other" / "q.pt")
+    assert again.read_bytes() == path.read_bytes()
 
 
 def test_load_errors(tmp_path):
