@@ -139,7 +139,8 @@ sarsa:
   hidden: [128, 128]        # ReLU MLP on concat(x, a)
   learning_rate: 1.0e-3     # Adam; targets are scaled to order 1 (Q / (mean|r| / (1 - gamma)))
   batch_size: 512
-  iterations: 20000         # gradient steps (a few minutes of one CPU core)
+  iterations: 60000         # gradient steps (5-15 minutes of one CPU core); at 20,000 HalfCheetah's Q'
+                            # was far from converged (held-out Pearson 0.21, now 0.96)
   gamma: 0.99
   target_update: 20         # steps between hard copies into the target net; each copy is ~one Bellman
                             # backup, and gamma^(iterations / target_update) must be ~0 (200 left Q 1/3 low)
