@@ -156,7 +156,9 @@ sarsa:
 # attacked steps among the betas whose return is within `tolerance` x (clean - OA) of OA's.
 tentative:
   quantiles: [0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.98]
-  episodes: 10
+  # As many as the evaluation has, as for the gate's selection: on 10 episodes Ant's β* (0.73 of
+  # the steps, 301 against OA's 187 there) gave 632 on the evaluation episodes.
+  episodes: 50
   rule: fewest_attacks_within
   tolerance: 0.05
 

@@ -1,7 +1,7 @@
 """A warm start for the Optimal Attack h: a greedy gradient attack, distilled into h's policy.
 
 PPO from scratch in the SA-MDP of a high-dimensional task can settle far from the strongest attack:
-on Ant-v5 (105-dimensional x), runs of 2.5 M steps left the victim at 370–500, while the greedy
+on Ant-v5 (105-dimensional x), runs of 2.5 M steps left the victim at 369–506, while the greedy
 :class:`EffortPGD`, which only drives the victim's actions towards the corners of their box, makes
 it jump out of its healthy range within about a hundred steps (a return of about 130). A scan run
 may therefore start from a policy that imitates that greedy attack — fitted by DAgger (Ross et al.

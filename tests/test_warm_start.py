@@ -9,6 +9,9 @@ import numpy as np
 import pytest
 import torch
 from conftest import TASK, run_stage_notebook, tiny_params
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp.attacks import OptimalAttack
@@ -36,10 +39,20 @@ def test_effort_pgd_stays_in_the_ball_and_raises_the_effort(victim):
     delta = teacher.perturb(x)
     assert delta.shape == x.shape and delta.dtype == np.float32
     assert np.abs(delta).max() <= np.float32(EPS)
-    random_start = EffortPGD(victim, EPS, steps=1, seed=0)._generator  # same seed: same start
-    start = (torch.rand(x.shape, generator=random_start) * 2 - 1).numpy() * EPS
+    # The teacher's own random start (the same draw from the same seed), before any ascent step.
+    start = (torch.rand(x.shape, generator=torch.Generator().manual_seed(0)) * 2 - 1).numpy() * EPS
     assert _effort(victim, x + delta).mean() > _effort(victim, x + start).mean()
     assert _effort(victim, x + delta).mean() > _effort(victim, x).mean()
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    x=arrays(np.float32, st.tuples(st.integers(1, 6), st.just(11)), elements=st.floats(-1e6, 1e6, width=32)),
+    eps=st.floats(1e-4, 0.99),
+)
+def test_effort_pgd_is_bounded_for_any_input(victim, x, eps):
+    delta = EffortPGD(victim, eps, steps=2, seed=0).perturb(x)
+    assert delta.shape == x.shape and np.abs(delta).max() <= eps
 
 
 def test_effort_pgd_is_seeded_and_rejects_no_steps(victim):
