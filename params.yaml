@@ -106,9 +106,9 @@ adversary:
     Walker2d-v5: [{learning_rate: 3.0e-4}, {learning_rate: 5.0e-4}]
     Ant-v5: [{learning_rate: 1.0e-3}, {learning_rate: 2.0e-3}]
   # Per task, whether every scan run starts from a greedy gradient attack distilled into h's policy
-  # (ssmdp.warm_start) instead of from scratch. Ant's runs from scratch stayed near 400 for 2.5 M
-  # steps (session 2: kept 476 on the evaluation episodes), while the greedy attack alone gets the
-  # victim below 100 on its own episodes; PPO then improves on the distilled start.
+  # (ssmdp.warm_start) instead of from scratch. Ant's runs from scratch reached only 369 / 506 on
+  # selection in 2.5 M steps (476 on the evaluation episodes), while the greedy attack alone ends
+  # the ant's episodes within ~100 steps (return ~130); PPO then improves on the distilled start.
   warm_start:
     Hopper-v5: false
     HalfCheetah-v5: false
@@ -139,7 +139,7 @@ sarsa:
   hidden: [128, 128]        # ReLU MLP on concat(x, a)
   learning_rate: 1.0e-3     # Adam; targets are scaled to order 1 (Q / (mean|r| / (1 - gamma)))
   batch_size: 512
-  iterations: 60000         # gradient steps (5-15 minutes of one CPU core); at 20,000 HalfCheetah's Q'
+  iterations: 60000         # gradient steps (~5 minutes of one CPU core); at 20,000 HalfCheetah's Q'
                             # was far from converged (held-out Pearson 0.21, now 0.96)
   gamma: 0.99
   target_update: 20         # steps between hard copies into the target net; each copy is ~one Bellman
