@@ -1,4 +1,11 @@
 adversary:
+  distill:
+    batch_size: 256
+    episodes: 48
+    iterations: 4000
+    learning_rate: 0.001
+    pgd_steps: 10
+    rounds: 4
   eval_every: 100000
   final_episodes: 50
   ppo:
@@ -38,6 +45,11 @@ adversary:
     HalfCheetah-v5: 2000000
     Hopper-v5: 1000000
     Walker2d-v5: 2000000
+  warm_start:
+    Ant-v5: true
+    HalfCheetah-v5: false
+    Hopper-v5: false
+    Walker2d-v5: false
 epsilon:
   Ant-v5: 0.15
   HalfCheetah-v5: 0.15
@@ -71,7 +83,7 @@ gate:
     - 64
     - 64
     vf_coef: 0.5
-  selection_episodes: 10
+  selection_episodes: 50
   show_delta: false
   timesteps:
     Ant-v5: 500000
@@ -88,7 +100,7 @@ sarsa:
   hidden:
   - 128
   - 128
-  iterations: 20000
+  iterations: 60000
   learning_rate: 0.001
   radius: 0.05
   ramp_fraction: 0.5
@@ -97,6 +109,7 @@ sarsa:
   weight: 0.1
 seeds:
   adversary_selection: 200000
+  distill: 600000
   evaluation: 900000
   gate_selection: 500000
   sarsa: 300000
@@ -112,9 +125,11 @@ source:
     atla: /work/shared/atla_release/PPO/attack-ppo-walker.model
 tasks: *id001
 tentative:
-  episodes: 10
+  episodes: 50
   quantiles:
   - 0.0
+  - 0.005
+  - 0.01
   - 0.02
   - 0.05
   - 0.1
