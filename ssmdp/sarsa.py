@@ -364,14 +364,11 @@ def comparable_states(transitions: Transitions, gamma: float, horizon: int | Non
     return keep
 
 
-def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int | None = None) -> dict:
-    """How well Q′(x, π(x)) tracks the measured discounted return-to-go G on the
-    :func:`comparable_states` of ``transitions``.
-
-    Returns:
-        ``pearson`` and ``spearman`` correlation of Q′ with G, ``mae`` = mean |Q′ − G|, ``bias`` =
-        mean (Q′ − G), ``n`` = states compared, and the ``horizon`` used.
-    """
+def q_comparison(
+    q: QNetwork, transitions: Transitions, gamma: float, horizon: int | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Q′(x, π(x)) and the measured discounted return-to-go G (both float64) on the
+    :func:`comparable_states` of ``transitions``, and the ``horizon`` used."""
     horizon = _truncation_horizon(gamma, horizon)
     keep = comparable_states(transitions, gamma, horizon)
     if keep.sum() < 2:
@@ -380,15 +377,30 @@ def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int 
             "truncated episodes; collect longer or more episodes"
         )
     pred = q_values(q, transitions.x[keep], transitions.action[keep]).astype(np.float64)
-    g = returns_to_go(transitions, gamma)[keep]
+    return pred, returns_to_go(transitions, gamma)[keep], horizon
+
+
+def quality_of(pred: np.ndarray, g: np.ndarray, horizon: int) -> dict:
+    """The summary :func:`q_quality` reports, from a :func:`q_comparison`."""
     return {
         "pearson": _pearson(pred, g),
         "spearman": _pearson(_ranks(pred), _ranks(g)),
         "mae": float(np.abs(pred - g).mean()),
         "bias": float((pred - g).mean()),
-        "n": int(keep.sum()),
+        "n": len(pred),
         "horizon": int(horizon),
     }
+
+
+def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int | None = None) -> dict:
+    """How well Q′(x, π(x)) tracks the measured discounted return-to-go G on the
+    :func:`comparable_states` of ``transitions``.
+
+    Returns:
+        ``pearson`` and ``spearman`` correlation of Q′ with G, ``mae`` = mean |Q′ − G|, ``bias`` =
+        mean (Q′ − G), ``n`` = states compared, and the ``horizon`` used.
+    """
+    return quality_of(*q_comparison(q, transitions, gamma, horizon))
 
 
 def _pearson(a: np.ndarray, b: np.ndarray) -> float:

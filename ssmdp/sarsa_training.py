@@ -13,11 +13,9 @@ from ssmdp.config import Params, episode_seeds
 from ssmdp.io import write_json
 from ssmdp.sarsa import (
     collect_transitions,
-    comparable_states,
     fit_robust_sarsa,
-    q_quality,
-    q_values,
-    returns_to_go,
+    q_comparison,
+    quality_of,
     save_q,
 )
 from ssmdp.victim import Victim
@@ -29,8 +27,8 @@ Q_FILE = "q.pt"
 class SarsaResult:
     metrics: dict
     history: list[dict]
-    # The held-out states q_quality compares (sarsa.comparable_states): their measured discounted
-    # return-to-go and Q′(x, π(x)) there.
+    # The held-out states the quality is measured on (sarsa.q_comparison): their measured
+    # discounted return-to-go and Q′(x, π(x)) there.
     heldout_returns: np.ndarray
     heldout_q: np.ndarray
 
@@ -49,7 +47,8 @@ def train_sarsa(task: str, params: Params, victim_dir: str | Path, out_dir: str 
     t0 = time.perf_counter()
     q, history = fit_robust_sarsa(train, s, seed=params.seeds.train, progress=True)
     fit_seconds = time.perf_counter() - t0
-    quality = q_quality(q, heldout, s.gamma)
+    heldout_q, heldout_returns, horizon = q_comparison(q, heldout, s.gamma)
+    quality = quality_of(heldout_q, heldout_returns, horizon)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     save_q(q, out_dir / Q_FILE)
@@ -64,10 +63,4 @@ def train_sarsa(task: str, params: Params, victim_dir: str | Path, out_dir: str 
         "fit_seconds": fit_seconds,
     }
     write_json(out_dir / "metrics.json", metrics)
-    keep = comparable_states(heldout, s.gamma)
-    return SarsaResult(
-        metrics,
-        history,
-        returns_to_go(heldout, s.gamma)[keep],
-        q_values(q, heldout.x[keep], heldout.action[keep]),
-    )
+    return SarsaResult(metrics, history, heldout_returns, heldout_q)
