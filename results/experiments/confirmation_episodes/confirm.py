@@ -1,8 +1,9 @@
 """Every method of Table 1 on 200 further episodes (seeds 700,000–700,199, used by no stage), with
 the committed artefacts: is each comparison of the 50-episode evaluation more than noise?
-Run from the repo root (writes <task>/episodes.csv and <task>/summary.json next to this file):
+Run from the repo root (writes OUT/<task>/episodes.csv and OUT/<task>/summary.json, OUT relative
+to this file's folder):
 
-    python results/experiments/confirmation_episodes/confirm.py TASK
+    python results/experiments/confirmation_episodes/confirm.py TASK OUT
 """
 
 import sys
@@ -11,7 +12,7 @@ from pathlib import Path
 from ssmdp.config import load_params
 from ssmdp.evaluate import evaluate_task
 
-task = sys.argv[1]
+task, out = sys.argv[1], sys.argv[2]
 params = load_params("params.yaml")
 params = params.model_copy(
     update={
@@ -19,4 +20,4 @@ params = params.model_copy(
         "evaluate": params.evaluate.model_copy(update={"episodes": 200}),
     }
 )
-evaluate_task(task, params, Path("data") / task, Path(__file__).parent / task)
+evaluate_task(task, params, Path("data") / task, Path(__file__).parent / out / task)
