@@ -194,9 +194,10 @@ gate:
   # Walker2d gate: 543 on 10 selection episodes, 635 on the evaluation's 50).
   selection_episodes: 50
   # With the learning rate annealed over 2 M steps, Ant's gate reached 137 on its selection episodes
-  # by 0.9 M (start, = OA: 187; best of the 500 k-step run: 163) and Walker2d's 541 by 1.3 M (555;
-  # 544). Tried in session 4 after the 50-episode evaluation had shown Walker2d's 500 k-step gate
-  # 2.7 above OA (results/experiments/gate_long/). Hopper's and HalfCheetah's stay at 500 k.
+  # by 0.9 M steps and Walker2d's 541 by 1.3 M (at the start, i.e. OA: 187 and 555; at best in the
+  # 500 k-step runs: 163 and 544). Tried in session 4 after the 50-episode evaluation had shown
+  # Walker2d's 500 k-step gate 2.7 above OA (results/experiments/gate_long/). Hopper's and
+  # HalfCheetah's stay at 500 k.
   timesteps:
     Hopper-v5: 500000
     HalfCheetah-v5: 500000
