@@ -86,10 +86,10 @@ gate:
   selection_episodes: 50
   show_delta: false
   timesteps:
-    Ant-v5: 500000
+    Ant-v5: 2000000
     HalfCheetah-v5: 500000
     Hopper-v5: 500000
-    Walker2d-v5: 500000
+    Walker2d-v5: 2000000
 report:
   dpi: 150
 rollout_envs: 16
