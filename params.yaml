@@ -196,10 +196,11 @@ gate:
   # With the learning rate annealed over 2 M steps, Ant's gate reached 137 on its selection episodes
   # by 0.9 M steps and Walker2d's 541 by 1.3 M (at the start, i.e. OA: 187 and 555; at best in the
   # 500 k-step runs: 163 and 544). Tried in session 4 after the 50-episode evaluation had shown
-  # Walker2d's 500 k-step gate 2.7 above OA (results/experiments/gate_long/). Hopper's and
-  # HalfCheetah's stay at 500 k.
+  # Walker2d's 500 k-step gate 2.7 above OA (results/experiments/gate_long/). Then, by the same
+  # rule (2 M where its best on selection beats the 500 k-step run's): Hopper 711 (was 779);
+  # HalfCheetah −181 did not beat −192, so it stays at 500 k.
   timesteps:
-    Hopper-v5: 500000
+    Hopper-v5: 2000000
     HalfCheetah-v5: 500000
     Walker2d-v5: 2000000
     Ant-v5: 2000000
