@@ -88,7 +88,7 @@ gate:
   timesteps:
     Ant-v5: 2000000
     HalfCheetah-v5: 500000
-    Hopper-v5: 500000
+    Hopper-v5: 2000000
     Walker2d-v5: 2000000
 report:
   dpi: 150
