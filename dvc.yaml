@@ -7,10 +7,7 @@ stages:
   victim:
     foreach: ${tasks}
     do:
-      cmd: >-
-        mkdir -p executed/${item} &&
-        papermill notebooks/01_victim.ipynb executed/${item}/01_victim.ipynb
-        -k python3 --log-output --no-progress-bar -p task ${item}
+      cmd: python -m ssmdp.stage victim@${item} notebooks/01_victim.ipynb executed/${item}/01_victim.ipynb -p task ${item}
       deps:
         - notebooks/01_victim.ipynb
         - ssmdp/adversary_training.py
@@ -43,28 +40,31 @@ stages:
       outs:
         - data/${item}/victim/model.zip:
             cache: false
+            persist: true
         - data/${item}/victim/vecnormalize.pkl:
             cache: false
+            persist: true
         - data/${item}/victim/curve.png:
             cache: false
+            persist: true
         - executed/${item}/01_victim.ipynb:
             cache: false
+            persist: true
       metrics:
         - data/${item}/victim/metrics.json:
             cache: false
+            persist: true
       plots:
         - data/${item}/victim/curve.csv:
             cache: false
+            persist: true
             x: timesteps
             y: return_mean
 
   adversary:
     foreach: ${tasks}
     do:
-      cmd: >-
-        mkdir -p executed/${item} &&
-        papermill notebooks/02_adversary.ipynb executed/${item}/02_adversary.ipynb
-        -k python3 --log-output --no-progress-bar -p task ${item}
+      cmd: python -m ssmdp.stage adversary@${item} notebooks/02_adversary.ipynb executed/${item}/02_adversary.ipynb -p task ${item}
       deps:
         - notebooks/02_adversary.ipynb
         - data/${item}/victim/model.zip
@@ -100,26 +100,28 @@ stages:
       outs:
         - data/${item}/adversary/model.zip:
             cache: false
+            persist: true
         - data/${item}/adversary/curve.png:
             cache: false
+            persist: true
         - executed/${item}/02_adversary.ipynb:
             cache: false
+            persist: true
       metrics:
         - data/${item}/adversary/metrics.json:
             cache: false
+            persist: true
       plots:
         - data/${item}/adversary/curve.csv:
             cache: false
+            persist: true
             x: timesteps
             y: return_mean
 
   sarsa:
     foreach: ${frame_attack_tasks}
     do:
-      cmd: >-
-        mkdir -p executed/${item} &&
-        papermill notebooks/03_robust_sarsa.ipynb executed/${item}/03_robust_sarsa.ipynb
-        -k python3 --log-output --no-progress-bar -p task ${item}
+      cmd: python -m ssmdp.stage sarsa@${item} notebooks/03_robust_sarsa.ipynb executed/${item}/03_robust_sarsa.ipynb -p task ${item}
       deps:
         - notebooks/03_robust_sarsa.ipynb
         - data/${item}/victim/model.zip
@@ -139,21 +141,22 @@ stages:
       outs:
         - data/${item}/sarsa/q.pt:
             cache: false
+            persist: true
         - data/${item}/sarsa/fit.png:
             cache: false
+            persist: true
         - executed/${item}/03_robust_sarsa.ipynb:
             cache: false
+            persist: true
       metrics:
         - data/${item}/sarsa/metrics.json:
             cache: false
+            persist: true
 
   tentative:
     foreach: ${frame_attack_tasks}
     do:
-      cmd: >-
-        mkdir -p executed/${item} &&
-        papermill notebooks/04_tentative.ipynb executed/${item}/04_tentative.ipynb
-        -k python3 --log-output --no-progress-bar -p task ${item}
+      cmd: python -m ssmdp.stage tentative@${item} notebooks/04_tentative.ipynb executed/${item}/04_tentative.ipynb -p task ${item}
       deps:
         - notebooks/04_tentative.ipynb
         - data/${item}/victim/model.zip
@@ -178,23 +181,24 @@ stages:
       outs:
         - data/${item}/tentative/beta.json:
             cache: false
+            persist: true
         - data/${item}/tentative/sweep.png:
             cache: false
+            persist: true
         - executed/${item}/04_tentative.ipynb:
             cache: false
+            persist: true
       plots:
         - data/${item}/tentative/sweep.csv:
             cache: false
+            persist: true
             x: attack_rate
             y: return_mean
 
   gate:
     foreach: ${frame_attack_tasks}
     do:
-      cmd: >-
-        mkdir -p executed/${item} &&
-        papermill notebooks/05_gate.ipynb executed/${item}/05_gate.ipynb
-        -k python3 --log-output --no-progress-bar -p task ${item}
+      cmd: python -m ssmdp.stage gate@${item} notebooks/05_gate.ipynb executed/${item}/05_gate.ipynb -p task ${item}
       deps:
         - notebooks/05_gate.ipynb
         - data/${item}/victim/model.zip
@@ -227,26 +231,28 @@ stages:
       outs:
         - data/${item}/gate/model.zip:
             cache: false
+            persist: true
         - data/${item}/gate/curve.png:
             cache: false
+            persist: true
         - executed/${item}/05_gate.ipynb:
             cache: false
+            persist: true
       metrics:
         - data/${item}/gate/metrics.json:
             cache: false
+            persist: true
       plots:
         - data/${item}/gate/curve.csv:
             cache: false
+            persist: true
             x: timesteps
             y: return_mean
 
   evaluate:
     foreach: ${frame_attack_tasks}
     do:
-      cmd: >-
-        mkdir -p executed/${item} &&
-        papermill notebooks/06_evaluate.ipynb executed/${item}/06_evaluate.ipynb
-        -k python3 --log-output --no-progress-bar -p task ${item}
+      cmd: python -m ssmdp.stage evaluate@${item} notebooks/06_evaluate.ipynb executed/${item}/06_evaluate.ipynb -p task ${item}
       deps:
         - notebooks/06_evaluate.ipynb
         - data/${item}/victim/model.zip
@@ -274,18 +280,20 @@ stages:
       outs:
         - data/${item}/evaluate/episodes.csv:
             cache: false
+            persist: true
         - data/${item}/evaluate/returns.png:
             cache: false
+            persist: true
         - executed/${item}/06_evaluate.ipynb:
             cache: false
+            persist: true
       metrics:
         - data/${item}/evaluate/summary.json:
             cache: false
+            persist: true
 
   report:
-    cmd: >-
-      papermill notebooks/07_report.ipynb executed/07_report.ipynb
-      -k python3 --log-output --no-progress-bar
+    cmd: python -m ssmdp.stage report notebooks/07_report.ipynb executed/07_report.ipynb
     deps:
       - notebooks/07_report.ipynb
       - references/paper_table1.csv
@@ -304,12 +312,17 @@ stages:
     outs:
       - results/table1.md:
           cache: false
+          persist: true
       - results/table1.csv:
           cache: false
+          persist: true
       - results/fig2.png:
           cache: false
+          persist: true
       - executed/07_report.ipynb:
           cache: false
+          persist: true
     metrics:
       - results/metrics.json:
           cache: false
+          persist: true

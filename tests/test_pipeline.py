@@ -50,7 +50,7 @@ def test_summary_table_and_figure(pipeline):
     table = (pipeline / "results" / "table1.md").read_text()
     assert f"{TASK} (ours)" in table and "Optimal Frame Attack" in table
     assert (pipeline / "results" / "fig2.png").stat().st_size > 0
-    assert not list((pipeline / "data").rglob(".*.tmp")) and not list((pipeline / "data").rglob(".scan-*"))
+    assert not list((pipeline / "data").rglob(".*.tmp*")) and not list((pipeline / "data").rglob(".scan-*"))
 
 
 @pytest.mark.slow

@@ -1,0 +1,273 @@
+"""Run one DVC stage's notebook so that a failed, killed or badly configured run loses nothing.
+
+    python -m ssmdp.stage <stage>[@<item>] <notebook> <executed> [-p name value ...]
+
+``dvc.yaml`` calls this for every stage. It
+
+1. validates ``params.yaml`` (:func:`ssmdp.config.load_params`) before anything is touched;
+2. takes a lock, so that two runs never write the same artefacts at once;
+3. copies the stage's outs, as ``dvc.yaml`` declares them, to a backup under ``.dvc/tmp``;
+4. executes the notebook with papermill, in its own process group, into a temporary file;
+5. on success renames that file onto ``<executed>`` and drops the backup; on failure, SIGTERM,
+   SIGINT, SIGHUP or the death of the ``dvc`` process that started it, stops papermill and its
+   kernel within seconds and puts every out back exactly as it was. A run killed with SIGKILL
+   leaves its backup behind; the next run of any stage (or ``python -m ssmdp.stage --restore``)
+   puts it back first.
+
+The outs are ``persist: true`` in ``dvc.yaml``, so DVC itself never deletes them before the run.
+A failed notebook is kept as ``<executed stem>.failed.ipynb`` (git-ignored) for its traceback.
+This module decides nothing a stage computes, so it is no stage's dep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import fcntl
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from ssmdp.config import ConfigError, load_params
+
+BACKUP_ROOT = Path(".dvc/tmp/ssmdp-backup")
+LOCK_FILE = Path(".dvc/tmp/ssmdp-stage.lock")
+#: Seconds between SIGTERM and SIGKILL when stopping papermill and its kernel.
+GRACE_SECONDS = 5.0
+COMPLETE = "COMPLETE"
+
+
+class StageError(RuntimeError):
+    """The stage could not run; nothing was changed."""
+
+
+def stage_outs(stage: str, dvc_yaml: Path = Path("dvc.yaml")) -> list[Path]:
+    """The outs, metrics and plots that ``dvc.yaml`` declares for ``stage`` (``name`` or ``name@item``)."""
+    name, _, item = stage.partition("@")
+    stages = yaml.safe_load(dvc_yaml.read_text())["stages"]
+    if name not in stages:
+        raise StageError(f"dvc.yaml has no stage {name!r}")
+    spec = stages[name].get("do", stages[name])
+    paths = []
+    for kind in ("outs", "metrics", "plots"):
+        for entry in spec.get(kind, []):
+            path = next(iter(entry)) if isinstance(entry, dict) else entry
+            paths.append(Path(str(path).replace("${item}", item)))
+    return paths
+
+
+def _backup_dir(stage: str) -> Path:
+    return BACKUP_ROOT / stage.replace("/", "_")
+
+
+def backup(stage: str, outs: list[Path]) -> Path:
+    """Copy the existing ``outs`` aside; a ``COMPLETE`` marker says the copy is whole."""
+    root = _backup_dir(stage)
+    shutil.rmtree(root, ignore_errors=True)
+    (root / "files").mkdir(parents=True)
+    present = []
+    for out in outs:
+        if out.is_file():
+            dest = root / "files" / out
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(out, dest)
+            present.append(str(out))
+    (root / "outs.yaml").write_text(yaml.safe_dump({"outs": [str(o) for o in outs], "present": present}))
+    (root / COMPLETE).touch()
+    return root
+
+
+def restore(root: Path) -> list[str]:
+    """Put the outs recorded in ``root`` back as they were (removing those that did not exist)."""
+    record = yaml.safe_load((root / "outs.yaml").read_text())
+    present = set(record["present"])
+    for out in map(Path, record["outs"]):
+        if str(out) in present:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = out.with_name(f".{out.name}.restore.tmp{out.suffix}")
+            shutil.copy2(root / "files" / out, tmp)
+            os.replace(tmp, out)
+        else:
+            out.unlink(missing_ok=True)
+    shutil.rmtree(root)
+    return sorted(present)
+
+
+def restore_stale() -> list[str]:
+    """Restore the backups that killed runs left behind; drop incomplete ones (outs untouched then)."""
+    restored = []
+    if BACKUP_ROOT.is_dir():
+        for root in sorted(BACKUP_ROOT.iterdir()):
+            if (root / COMPLETE).is_file():
+                restore(root)
+                restored.append(root.name)
+                print(f"[stage] restored the artefacts of an interrupted run of {root.name}", flush=True)
+            else:
+                shutil.rmtree(root, ignore_errors=True)
+    return restored
+
+
+def _dvc_ancestors() -> list[int]:
+    """This process's ancestors up to the ``dvc`` process that started it (just the parent if none)."""
+    chain, pid = [], os.getppid()
+    while pid > 1:
+        chain.append(pid)
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            break
+        if b"dvc" in cmdline:
+            return chain
+        pid = int(stat.rsplit(")", 1)[1].split()[1])
+    return chain[:1]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class _Child:
+    """papermill in its own process group, stopped as a whole."""
+
+    def __init__(self, argv: list[str]):
+        self.proc = subprocess.Popen(argv, start_new_session=True)
+
+    def stop(self) -> None:
+        if self.proc.poll() is not None:
+            return
+        try:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            self.proc.wait(GRACE_SECONDS)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+        except ProcessLookupError:
+            pass
+        # The kernel may outlive papermill in the same group; take the group down.
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+
+
+def _ignore_signals() -> None:
+    """Let nothing interrupt putting the artefacts back."""
+    for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(s, signal.SIG_IGN)
+
+
+class _Interrupted(Exception):
+    def __init__(self, why: str):
+        super().__init__(why)
+        self.why = why
+
+
+def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, str]]) -> int:
+    """Run ``notebook`` into ``executed`` as described in the module docstring; return the exit code."""
+    try:
+        load_params("params.yaml")
+    except ConfigError as err:
+        print(f"[stage] {stage}: {err}\nnothing was run; every artefact is as it was", file=sys.stderr)
+        return 2
+    if not notebook.is_file():
+        print(f"[stage] {stage}: notebook not found: {notebook}", file=sys.stderr)
+        return 2
+    LOCK_FILE.parent.mkdir(parents=True, exist_ok=True)
+    lock = LOCK_FILE.open("w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        print(f"[stage] {stage}: another stage is running in this repo ({LOCK_FILE})", file=sys.stderr)
+        return 2
+    restore_stale()
+    outs = stage_outs(stage)
+    root = backup(stage, outs)
+    executed.parent.mkdir(parents=True, exist_ok=True)
+    tmp = executed.with_name(f".{executed.stem}.{os.getpid()}.tmp.ipynb")
+    argv = [sys.executable, "-m", "papermill", str(notebook), str(tmp), "-k", "python3"]
+    argv += ["--log-output", "--no-progress-bar"]
+    for name, value in parameters:
+        argv += ["-p", name, value]
+
+    interrupted: list[str] = []
+
+    def on_signal(signum, _frame):
+        raise _Interrupted(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
+    watched = _dvc_ancestors()
+    child = _Child(argv)
+
+    def watch() -> None:
+        while child.proc.poll() is None:
+            dead = [p for p in watched if not _alive(p)]
+            if dead:
+                interrupted.append(f"the process {dead[0]} that started this stage ended")
+                os.kill(os.getpid(), signal.SIGTERM)
+                return
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, daemon=True).start()
+    try:
+        code = child.proc.wait()
+        missing = [str(o) for o in outs if o != executed and not o.is_file()]
+        if code == 0 and missing:
+            print(f"[stage] {stage}: the notebook did not write {', '.join(missing)}", file=sys.stderr)
+            code = 1
+    except _Interrupted as sig:
+        _ignore_signals()
+        child.stop()
+        why = interrupted[0] if interrupted else sig.why
+        print(f"[stage] {stage} interrupted ({why}): artefacts restored", file=sys.stderr, flush=True)
+        restore(root)
+        tmp.unlink(missing_ok=True)
+        return 130
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if code != 0:
+        _ignore_signals()
+        restore(root)
+        if tmp.is_file():
+            failed = executed.with_name(f"{executed.stem}.failed.ipynb")
+            os.replace(tmp, failed)
+            print(f"[stage] {stage} failed: artefacts restored; see {failed}", file=sys.stderr)
+        else:
+            print(f"[stage] {stage} failed: artefacts restored", file=sys.stderr)
+        return code
+    os.replace(tmp, executed)
+    executed.with_name(f"{executed.stem}.failed.ipynb").unlink(missing_ok=True)
+    shutil.rmtree(root)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("stage", nargs="?", help="the dvc.yaml stage, e.g. victim@Hopper-v5")
+    ap.add_argument("notebook", nargs="?", type=Path)
+    ap.add_argument("executed", nargs="?", type=Path)
+    ap.add_argument("-p", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))
+    ap.add_argument("--restore", action="store_true", help="only restore what killed runs left behind")
+    args = ap.parse_args(argv)
+    if args.restore:
+        print("restored:", ", ".join(restore_stale()) or "nothing")
+        return 0
+    if not (args.stage and args.notebook and args.executed):
+        ap.error("stage, notebook and executed are required")
+    return run(args.stage, args.notebook, args.executed, [tuple(p) for p in args.p])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
