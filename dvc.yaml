@@ -11,6 +11,7 @@ stages:
       deps:
         - notebooks/01_victim.ipynb
         - ssmdp/adversary_training.py
+        - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
         - ssmdp/attacks.py
@@ -41,7 +42,10 @@ stages:
         - data/${item}/victim/model.zip:
             cache: false
             persist: true
-        - data/${item}/victim/vecnormalize.pkl:
+        - data/${item}/victim/normalizer.npz:
+            cache: false
+            persist: true
+        - data/${item}/victim/manifest.json:
             cache: false
             persist: true
         - data/${item}/victim/curve.png:
@@ -68,8 +72,10 @@ stages:
       deps:
         - notebooks/02_adversary.ipynb
         - data/${item}/victim/model.zip
-        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
         - ssmdp/adversary_training.py
+        - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
         - ssmdp/attacks.py
@@ -101,6 +107,9 @@ stages:
         - data/${item}/adversary/model.zip:
             cache: false
             persist: true
+        - data/${item}/adversary/manifest.json:
+            cache: false
+            persist: true
         - data/${item}/adversary/curve.png:
             cache: false
             persist: true
@@ -125,21 +134,38 @@ stages:
       deps:
         - notebooks/03_robust_sarsa.ipynb
         - data/${item}/victim/model.zip
-        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/manifest.json
+        - ssmdp/artefacts.py
+        - ssmdp/attacks.py
+        - ssmdp/behaviour.py
         - ssmdp/envs.py
+        - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/sarsa_training.py
+        - ssmdp/timing_signal.py
         - ssmdp/victim.py
       params:
+        - epsilon.${item}
         - seeds.train
         - seeds.sarsa
+        - seeds.sarsa_diagnostic
+        - seeds.timing_control
         - rollout_envs
         - torch_threads
         - sarsa
       outs:
         - data/${item}/sarsa/q.pt:
+            cache: false
+            persist: true
+        - data/${item}/sarsa/manifest.json:
+            cache: false
+            persist: true
+        - data/${item}/sarsa/timing.csv:
             cache: false
             persist: true
         - data/${item}/sarsa/fit.png:
@@ -160,10 +186,13 @@ stages:
       deps:
         - notebooks/04_tentative.ipynb
         - data/${item}/victim/model.zip
-        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
         - data/${item}/adversary/model.zip
-        - data/${item}/adversary/metrics.json
+        - data/${item}/adversary/manifest.json
         - data/${item}/sarsa/q.pt
+        - data/${item}/sarsa/manifest.json
+        - ssmdp/artefacts.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/gates.py
@@ -202,9 +231,11 @@ stages:
       deps:
         - notebooks/05_gate.ipynb
         - data/${item}/victim/model.zip
-        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
         - data/${item}/adversary/model.zip
-        - data/${item}/adversary/metrics.json
+        - data/${item}/adversary/manifest.json
+        - ssmdp/artefacts.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/gate_training.py
@@ -232,6 +263,9 @@ stages:
         - data/${item}/gate/model.zip:
             cache: false
             persist: true
+        - data/${item}/gate/manifest.json:
+            cache: false
+            persist: true
         - data/${item}/gate/curve.png:
             cache: false
             persist: true
@@ -249,6 +283,69 @@ stages:
             x: timesteps
             y: return_mean
 
+  frontier:
+    foreach: ${frame_attack_tasks}
+    do:
+      cmd: python -m ssmdp.stage frontier@${item} notebooks/07_frontier.ipynb executed/${item}/07_frontier.ipynb -p task ${item}
+      deps:
+        - notebooks/07_frontier.ipynb
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/manifest.json
+        - ssmdp/artefacts.py
+        - ssmdp/attacks.py
+        - ssmdp/envs.py
+        - ssmdp/frontier.py
+        - ssmdp/gate_training.py
+        - ssmdp/gates.py
+        - ssmdp/io.py
+        - ssmdp/mdp.py
+        - ssmdp/ppo.py
+        - ssmdp/rollout.py
+        - ssmdp/ss_mdp.py
+        - ssmdp/stats.py
+        - ssmdp/victim.py
+      params:
+        - epsilon.${item}
+        - seeds.train
+        - seeds.gate_selection
+        - seeds.evaluation
+        - seeds.timing_control
+        - rollout_envs
+        - torch_threads
+        - gate.ppo
+        - gate.show_delta
+        - gate.init_attack_prob
+        - gate.eval_every
+        - gate.selection_episodes
+        - gate.frontier.attack_costs.${item}
+        - gate.frontier.train_seeds
+        - gate.frontier.timesteps.${item}
+        - evaluate.episodes
+        - evaluate.bootstrap_reps
+      outs:
+        - data/${item}/frontier/gates:
+            cache: false
+            persist: true
+        - data/${item}/frontier/runs.csv:
+            cache: false
+            persist: true
+        - data/${item}/frontier/episodes.csv:
+            cache: false
+            persist: true
+        - data/${item}/frontier/frontier.png:
+            cache: false
+            persist: true
+        - executed/${item}/07_frontier.ipynb:
+            cache: false
+            persist: true
+      metrics:
+        - data/${item}/frontier/points.csv:
+            cache: false
+            persist: true
+
   evaluate:
     foreach: ${frame_attack_tasks}
     do:
@@ -256,12 +353,17 @@ stages:
       deps:
         - notebooks/06_evaluate.ipynb
         - data/${item}/victim/model.zip
-        - data/${item}/victim/vecnormalize.pkl
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
         - data/${item}/adversary/model.zip
-        - data/${item}/adversary/metrics.json
+        - data/${item}/adversary/manifest.json
         - data/${item}/sarsa/q.pt
+        - data/${item}/sarsa/manifest.json
         - data/${item}/tentative/beta.json
+        - data/${item}/tentative/sweep.csv
         - data/${item}/gate/model.zip
+        - data/${item}/gate/manifest.json
+        - ssmdp/artefacts.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/evaluate.py
@@ -269,16 +371,21 @@ stages:
         - ssmdp/io.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
+        - ssmdp/stats.py
         - ssmdp/victim.py
       params:
         - epsilon.${item}
         - seeds.evaluation
+        - seeds.timing_control
         - rollout_envs
         - torch_threads
         - gate.show_delta
         - evaluate
       outs:
         - data/${item}/evaluate/episodes.csv:
+            cache: false
+            persist: true
+        - data/${item}/evaluate/curves.csv:
             cache: false
             persist: true
         - data/${item}/evaluate/returns.png:
@@ -293,17 +400,16 @@ stages:
             persist: true
 
   report:
-    cmd: python -m ssmdp.stage report notebooks/07_report.ipynb executed/07_report.ipynb
+    cmd: python -m ssmdp.stage report notebooks/08_report.ipynb executed/08_report.ipynb
     deps:
-      - notebooks/07_report.ipynb
+      - notebooks/08_report.ipynb
       - references/paper_table1.csv
       - ssmdp/io.py
       - ssmdp/report.py
-      # The report reads data/<task>/evaluate/summary.json and data/<task>/tentative/sweep.csv
-      # of every task. DVC cannot list per-task files of a task list, so the dep is data/ as a
-      # whole; executed notebooks live in executed/, outside it, and every file under
-      # data/<task>/ is upstream of that task's summary, so the report reruns exactly when one of
-      # its inputs can have changed.
+      # The report reads every task's data/<task>/evaluate/ and data/<task>/frontier/points.csv.
+      # DVC cannot list per-task files of a task list, so the dep is data/ as a whole; executed
+      # notebooks live in executed/, outside it, and every file under data/<task>/ is upstream of
+      # those, so the report reruns exactly when one of its inputs can have changed.
       - data
     params:
       - frame_attack_tasks
@@ -316,10 +422,19 @@ stages:
       - results/table1.csv:
           cache: false
           persist: true
+      - results/timing_gain.md:
+          cache: false
+          persist: true
+      - results/timing_gain.csv:
+          cache: false
+          persist: true
+      - results/frontier.csv:
+          cache: false
+          persist: true
       - results/fig2.png:
           cache: false
           persist: true
-      - executed/07_report.ipynb:
+      - executed/08_report.ipynb:
           cache: false
           persist: true
     metrics:

@@ -50,7 +50,7 @@ def main() -> None:
 
     data = Path(args.data or f"data/{args.task}")
     victim = Victim.load(data / "victim", args.task)
-    attack = OptimalAttack.load(data / "adversary", load_params().epsilon[args.task], victim.obs_dim)
+    attack = OptimalAttack.load(data / "adversary", load_params().epsilon[args.task], victim)
     seeds = list(range(args.episodes))
     cases = {"simulator only": None, "rollout, no attack": None, "rollout, Optimal Attack": attack}
     rates: dict[str, list[float]] = {name: [] for name in cases}

@@ -20,7 +20,8 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ssmdp.attacks import OptimalAttack, RandomAttack
+from ssmdp.artefacts import MODEL_FILE, policy_spec
+from ssmdp.attacks import OptimalAttack, RandomAttack, write_adversary_manifest
 from ssmdp.config import Params, episode_seeds
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save, write_json
@@ -30,12 +31,11 @@ from ssmdp.rollout import rollout
 from ssmdp.victim import SB3Actor, Victim
 from ssmdp.warm_start import EffortPGD, distill
 
-MODEL_FILE = "model.zip"
-
 
 def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: str | Path) -> dict:
-    """Train h for the victim in ``victim_dir``; write ``model.zip``, ``metrics.json`` and
-    ``curve.csv`` (every scan run's selection curve) to ``out_dir``. Returns the metrics."""
+    """Train h for the victim in ``victim_dir``; write ``model.zip``, ``manifest.json``,
+    ``metrics.json`` and ``curve.csv`` (every scan run's selection curve) to ``out_dir``. Returns the
+    metrics."""
     check_task(task)
     torch.set_num_threads(params.torch_threads)
     s = params.adversary
@@ -53,7 +53,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
         summary = res.summary()
         return {"score": summary["mean"], "return_mean": summary["mean"], "return_std": summary["std"]}
 
-    runs, curves = [], []
+    runs, curves, specs = [], [], []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=out_dir, prefix=".scan-") as scratch:
         for i, (override, ppo) in enumerate(zip(s.scan[task], s.scan_settings(task), strict=True)):
@@ -78,6 +78,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
             select = SelectBest(s.eval_every, evaluate, lambda m, p=run_path: m.save(p), include_start=warm)
             model.learn(total_timesteps=s.timesteps[task], callback=select)
             venv.close()
+            specs.append(policy_spec(model.policy))  # a scan run may override the architecture
             runs.append(
                 {
                     "run": i,
@@ -92,6 +93,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
             curves.append(pd.DataFrame(select.selection.curve).assign(run=i))
         kept = min(runs, key=lambda r: r["best_selection_return"])["run"]
         atomic_save(out_dir / MODEL_FILE, lambda p: shutil.copyfile(Path(scratch) / f"run{kept}.zip", p))
+        write_adversary_manifest(out_dir, task, victim, eps, specs[kept])
     wall = time.perf_counter() - t0
     curve = pd.concat(curves, ignore_index=True)
     atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
@@ -106,14 +108,13 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
 
 
 def evaluate_adversary(task: str, params: Params, victim: Victim, out_dir: Path, record: dict) -> dict:
-    """Reload the adversary in ``out_dir`` as any later stage will, measure the victim on the
-    ``seeds.evaluation`` episodes clean, under :class:`RandomAttack` and under it, and write
-    ``metrics.json``: those results, then ``record`` (how the adversary was made). Returns it."""
+    """Reload the adversary in ``out_dir`` (``model.zip`` and its ``manifest.json``) as any later
+    stage will, measure the victim on the ``seeds.evaluation`` episodes clean, under
+    :class:`RandomAttack` and under it, and write ``metrics.json``: those results, then ``record``
+    (how the adversary was made). Returns it."""
     eps = params.epsilon[task]
-    # Write the ε first: OptimalAttack.load refuses an adversary whose ε is not recorded.
+    attack = OptimalAttack.load(out_dir, eps, victim)
     metrics = {"task": task, "epsilon": eps}
-    write_json(out_dir / "metrics.json", metrics)
-    attack = OptimalAttack.load(out_dir, eps, victim.obs_dim)
     episodes = params.adversary.final_episodes
     seeds = episode_seeds(params.seeds.evaluation, episodes)
     n = params.rollout_envs

@@ -2,9 +2,10 @@
 
 A task whose ``source`` in params.yaml is ``{atla: <attack-ppo-*.model>}`` gets its victim and
 adversary stages from that file instead of training: the victim embedded in it (the one its
-adversary was trained against) becomes an SB3 PPO ``model.zip`` + ``vecnormalize.pkl`` pair, the
-adversary an SB3 PPO over the SA-MDP. Every later stage then loads them as it loads its own, so
-Robust Sarsa, the β search, the gate and the evaluation run on them unchanged.
+adversary was trained against) becomes an SB3 PPO ``model.zip`` + ``normalizer.npz`` pair, the
+adversary an SB3 PPO over the SA-MDP, each directory with its ``manifest.json``
+(:mod:`ssmdp.artefacts`). Every later stage then loads them as it loads its own, so Robust Sarsa,
+the β search, the gate and the evaluation run on them unchanged.
 
 The translation is exact up to float rounding, and checked: before anything is written, the SB3
 copies must act like :mod:`ssmdp.atla`'s reading of the file on a batch of observations.
@@ -12,8 +13,8 @@ copies must act like :mod:`ssmdp.atla`'s reading of the file on a batch of obser
 * Policy: their ``affine_layers`` (tanh) and ``final_mean`` are SB3's ``mlp_extractor.policy_net``
   and ``action_net``; ``log_stdev`` is ``log_std``. The value head is left at its initialisation:
   no stage uses it.
-* Normalizer: theirs is ``(o − μ) / (σ + 1e-8)``, VecNormalize's ``(o − μ) / sqrt(var + epsilon)``;
-  so ``var = (σ + 1e-8)²`` and ``epsilon = 0``.
+* Normalizer: theirs is ``(o − μ) / (σ + 1e-8)``, the project's (VecNormalize's)
+  ``(o − μ) / sqrt(var + epsilon)``; so ``var = (σ + 1e-8)²`` and ``epsilon = 0``.
 """
 
 from __future__ import annotations
@@ -26,18 +27,18 @@ import pandas as pd
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from ssmdp.adversary_training import evaluate_adversary
 from ssmdp.atla import AtlaMLP, load_atla_attack
-from ssmdp.attacks import OptimalAttack
+from ssmdp.attacks import OptimalAttack, write_adversary_manifest
 from ssmdp.config import AtlaSource, Params, episode_seeds
 from ssmdp.envs import check_task, make_env
 from ssmdp.io import atomic_save, write_json
 from ssmdp.mdp import SAMDP
 from ssmdp.ppo import ACTIVATIONS
 from ssmdp.rollout import rollout
-from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, CheckpointError, SB3Actor, Victim
+from ssmdp.victim import MODEL_FILE, CheckpointError, ObsNormalizer, SB3Actor, Victim, save_victim
 
 #: The largest difference in action (or perturbation) allowed between the SB3 copy and the original.
 TOLERANCE = 1e-5
@@ -97,8 +98,9 @@ def _selection_curve(score: float, summary: dict, wall: float, **extra) -> pd.Da
 
 
 def import_victim(task: str, params: Params, source: AtlaSource, out_dir: str | Path) -> dict:
-    """Write the victim embedded in ``source``'s attack file as ``model.zip`` + ``vecnormalize.pkl``,
-    with ``metrics.json`` and ``curve.csv`` as :func:`~ssmdp.victim_training.train_victim` does."""
+    """Write the victim embedded in ``source``'s attack file as ``model.zip`` + ``normalizer.npz`` +
+    ``manifest.json``, with ``metrics.json`` and ``curve.csv`` as
+    :func:`~ssmdp.victim_training.train_victim` does."""
     check_task(task)
     torch.set_num_threads(params.torch_threads)
     t0 = time.perf_counter()
@@ -108,24 +110,20 @@ def import_victim(task: str, params: Params, source: AtlaSource, out_dir: str | 
     out_dir.mkdir(parents=True, exist_ok=True)
 
     model = _sb3_copy(victim.actor, DummyVecEnv([lambda: make_env(task)]))
-    venv = VecNormalize(
-        DummyVecEnv([lambda: make_env(task)]),
-        norm_obs=True,
-        norm_reward=False,
-        clip_obs=victim.normalizer.clip,
-        epsilon=0.0,
-        training=False,
+    mean, var, clip = (
+        victim.normalizer.mean.copy(),
+        np.square(victim.normalizer.scale),
+        victim.normalizer.clip,
     )
-    venv.obs_rms.mean = victim.normalizer.mean.copy()
-    venv.obs_rms.var = np.square(victim.normalizer.scale)
-    copy = Victim.from_sb3(model, venv.obs_rms, venv.clip_obs, venv.epsilon)
+    space = model.action_space
+    copy = Victim(
+        ObsNormalizer.from_stats(mean, var, clip, 0.0), SB3Actor(model.policy), space.low, space.high
+    )
     obs = _probe_observations(victim)
     x = victim.normalize(obs)
     x_diff = _max_diff(copy.normalize(obs), x, "normalizer", path)
     a_diff = _max_diff(copy.act(x), victim.act(x), "policy", path)
-    atomic_save(out_dir / MODEL_FILE, model.save)
-    atomic_save(out_dir / VECNORMALIZE_FILE, venv.save)
-    venv.close()
+    save_victim(out_dir, task, model, mean, var, clip, 0.0)
 
     victim = Victim.load(out_dir, task)  # from now on, exactly what the later stages load
     s, n = params.victim, params.rollout_envs
@@ -158,7 +156,7 @@ def import_adversary(
     task: str, params: Params, source: AtlaSource, victim_dir: str | Path, out_dir: str | Path
 ) -> dict:
     """Write the adversary of ``source``'s attack file as ``model.zip`` (SB3 PPO over the SA-MDP of
-    the victim in ``victim_dir``), with ``metrics.json`` and ``curve.csv`` as
+    the victim in ``victim_dir``) + ``manifest.json``, with ``metrics.json`` and ``curve.csv`` as
     :func:`~ssmdp.adversary_training.train_adversary` does.
 
     Raises:
@@ -189,6 +187,7 @@ def import_adversary(
     copy = OptimalAttack(SB3Actor(model.policy), eps, victim.obs_dim)
     delta_diff = _max_diff(copy.perturb(x), attack.perturb(x), "adversary", path)
     atomic_save(out_dir / MODEL_FILE, model.save)
+    write_adversary_manifest(out_dir, task, victim, eps, model.policy)
 
     s = params.adversary
     sel_seeds = episode_seeds(params.seeds.adversary_selection, s.selection_episodes)

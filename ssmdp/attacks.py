@@ -8,10 +8,14 @@ any network output — including NaN-free garbage from an untrained policy.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from torch import nn
+
+if TYPE_CHECKING:
+    from ssmdp.victim import Victim
 
 
 def _check_epsilon(epsilon: float) -> float:
@@ -38,6 +42,8 @@ class OptimalAttack:
 
     def __init__(self, actor: nn.Module, epsilon: float, obs_dim: int):
         self.actor = actor.eval()
+        #: The sha256 of the ``model.zip`` it was loaded from (:meth:`load` sets it).
+        self.sha256: str | None = None
         self.epsilon = _check_epsilon(epsilon)
         self._eps32 = float32_budget(self.epsilon)
         self.obs_dim = int(obs_dim)
@@ -51,40 +57,81 @@ class OptimalAttack:
         return self._eps32 * np.clip(mean, -1.0, 1.0, dtype=np.float32)
 
     @classmethod
-    def load(cls, directory: str | Path, epsilon: float, obs_dim: int) -> OptimalAttack:
-        """Load ``model.zip`` (SB3 PPO over the SA-MDP) and check it fits ``epsilon`` and ``obs_dim``.
+    def load(cls, directory: str | Path, epsilon: float, victim: Victim) -> OptimalAttack:
+        """Load the adversary artefact in ``directory`` for ``victim``, to attack with ``epsilon``.
 
-        The ε the adversary was trained for is stored beside it (``metrics.json``); attacking with
-        another ε would silently rescale what it learned, so a mismatch is an error.
+        The manifest must name ``victim``'s task and :func:`~ssmdp.artefacts.victim_fingerprint`
+        (h learned to attack that victim) and the ε it was trained for (attacking with another ε
+        would silently rescale what it learned); any mismatch is a
+        :class:`~ssmdp.artefacts.CheckpointError` naming both values. Nothing in the files is
+        executed. The attack returned knows the ``sha256`` of its ``model.zip``, which a gate
+        trained with it names.
+
+        Args:
+            victim: the victim it will attack, as :meth:`Victim.load` returns it.
         """
-        import json
-        import zipfile
-
-        from stable_baselines3 import PPO
-
-        from ssmdp.victim import CheckpointError, SB3Actor
+        from ssmdp.artefacts import (
+            MANIFEST_FILE,
+            MODEL_FILE,
+            CheckpointError,
+            expect,
+            load_ppo_policy,
+            read_manifest,
+            victim_identity,
+        )
+        from ssmdp.victim import SB3Actor
 
         directory = Path(directory)
-        model_path, meta_path = directory / "model.zip", directory / "metrics.json"
-        for p in (model_path, meta_path):
-            if not p.is_file():
-                raise CheckpointError(f"adversary checkpoint missing: {p}")
-        trained_for = json.loads(meta_path.read_text()).get("epsilon")
-        if trained_for is None or not np.isclose(trained_for, epsilon):
+        task, fingerprint = victim_identity(victim, "adversary")
+        epsilon = _check_epsilon(epsilon)
+        manifest = read_manifest(directory, "adversary", task)
+        path = directory / MANIFEST_FILE
+        expect(path, "victim_sha256", manifest.get("victim_sha256"), fingerprint)
+        trained_for = manifest.get("epsilon")
+        if not isinstance(trained_for, int | float) or isinstance(trained_for, bool):
             raise CheckpointError(
-                f"{directory}: the adversary was trained for epsilon={trained_for}, "
-                f"asked to attack with {epsilon}"
+                f"{path}: the adversary's epsilon is missing or not a number: {trained_for!r}"
             )
-        try:
-            model = PPO.load(model_path, device="cpu")
-        except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError) as err:
-            raise CheckpointError(f"{model_path} is not a readable SB3 PPO checkpoint: {err}") from None
-        shapes = (model.observation_space.shape, model.action_space.shape)
-        if shapes != ((obs_dim,), (obs_dim,)):
-            raise CheckpointError(
-                f"{model_path}: adversary maps {shapes[0]} → {shapes[1]}, the victim's x has size {obs_dim}"
-            )
-        return cls(SB3Actor(model.policy), epsilon, obs_dim)
+        expect(path, "epsilon", float(trained_for), epsilon)
+        spec = manifest.get("policy")
+        if spec is None:
+            raise CheckpointError(f"{path}: an adversary's manifest needs a policy section")
+        obs_dim = victim.obs_dim
+        expect(path, "obs_dim", manifest["obs_dim"], obs_dim)
+        expect(path, "policy observation_shape", spec["observation_shape"], [obs_dim])
+        expect(path, "policy action", spec["action"], "box")
+        expect(path, "policy action_shape", spec["action_shape"], [obs_dim])
+        policy = load_ppo_policy(directory / MODEL_FILE, manifest, "adversary")
+        attack = cls(SB3Actor(policy), epsilon, obs_dim)
+        attack.sha256 = manifest["files"][MODEL_FILE]
+        return attack
+
+
+def write_adversary_manifest(
+    directory: str | Path, task: str, victim: Victim, epsilon: float, policy: nn.Module | dict
+) -> dict:
+    """Write the adversary's ``manifest.json`` once its ``model.zip`` is in ``directory``.
+
+    Args:
+        victim: the victim it was trained against (loaded with :meth:`Victim.load`).
+        policy: the SB3 policy in that ``model.zip``, or its :func:`~ssmdp.artefacts.policy_spec`.
+    """
+    from ssmdp.artefacts import MODEL_FILE, victim_identity, write_manifest
+
+    victim_task, fingerprint = victim_identity(victim, "adversary")
+    if task != victim_task:
+        raise ValueError(f"an adversary for {task} cannot be made against a victim of {victim_task}")
+    return write_manifest(
+        directory,
+        "adversary",
+        task,
+        victim.obs_dim,
+        victim.act_dim,
+        [MODEL_FILE],
+        policy=policy,
+        victim_sha256=fingerprint,
+        epsilon=float(epsilon),
+    )
 
 
 class RandomAttack:

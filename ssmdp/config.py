@@ -1,32 +1,65 @@
 """``params.yaml`` → typed, validated settings.
 
 Every stage reads its settings through :func:`load_params`, so a typo, a wrong type or an
-out-of-range value fails here — naming the key, the value and what is allowed — before any
-training starts. Models forbid unknown keys and coerce nothing (``strict``), so ``"1e6"`` is not a
-number of timesteps and ``epsion`` is not ``epsilon``. Nothing has a default here: every value the
-pipeline uses is written in ``params.yaml``, where DVC tracks it.
+out-of-range value fails here — naming the key by its full path, the value and what is allowed —
+before any training starts. Models forbid unknown keys, coerce nothing (``strict``: ``"1e6"`` is not
+a number of timesteps, ``true`` is not an integer, ``epsion`` is not ``epsilon``) and take no NaN or
+infinity. Nothing has a default here: every value the pipeline uses is written in ``params.yaml``,
+where DVC tracks it. What each key means is said once, in its ``Field(description=...)`` below.
 """
 
 from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    create_model,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
-#: The MuJoCo tasks this artefact knows, with the attack budget ε of Zhang et al.'s released models.
-TASKS: tuple[str, ...] = ("Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5")
+#: The MuJoCo tasks this artefact knows (gymnasium v5), those of Zhang et al.'s released models.
+Task = Literal["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5"]
+TASKS: tuple[str, ...] = get_args(Task)
 
-#: Episode seeds of one purpose are ``base, base + 1, …``; bases this far apart never overlap.
+#: Episode seeds of one purpose are ``base, base + 1, …``; bases this far apart never overlap, so
+#: no purpose may draw more episodes than this from its base.
 SEED_SPAN = 100_000
+
+
+def _increasing(values: list) -> list:
+    if any(b <= a for a, b in itertools.pairwise(values)):
+        raise ValueError("must be strictly increasing")
+    return values
+
+
+def _distinct(values: list) -> list:
+    repeated = sorted({v for v in values if values.count(v) > 1})
+    if repeated:
+        raise ValueError(f"lists {', '.join(map(str, repeated))} more than once")
+    return values
+
 
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
 PositiveFloat = Annotated[float, Field(gt=0)]
 NonNegativeFloat = Annotated[float, Field(ge=0)]
 UnitOpen = Annotated[float, Field(gt=0, lt=1)]
+Probability = Annotated[float, Field(ge=0, le=1)]
+#: A number of episodes drawn from one seed base: at most the SEED_SPAN seeds the base has.
+EpisodeCount = Annotated[int, Field(gt=0, le=SEED_SPAN)]
+NonNegativeEpisodeCount = Annotated[int, Field(ge=0, le=SEED_SPAN)]
+#: Distinct tasks, at least one.
+TaskList = Annotated[list[Task], Field(min_length=1), AfterValidator(_distinct)]
 PPOValue = bool | int | float | str | list[int]
 
 
@@ -34,39 +67,63 @@ class ConfigError(ValueError):
     """A ``params.yaml`` value is missing, mistyped or out of range."""
 
 
+def _invalid(problems: list[tuple[tuple[str | int, ...], str, Any]]) -> ValidationError:
+    """A ValidationError with one line per ``(location, message, value)``; raised inside a validator,
+    pydantic prefixes each location with the model's own, so the full key path is reported."""
+    return ValidationError.from_exception_data(
+        "params",
+        [
+            {"type": PydanticCustomError("params", "{detail}", {"detail": msg}), "loc": loc, "input": value}
+            for loc, msg, value in problems
+        ],
+    )
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class Seeds(_Strict):
     """Seeds, one per purpose; episode seeds of different purposes never coincide."""
 
-    train: NonNegativeInt  # torch / PPO / environment seed of every training run
-    victim_selection: NonNegativeInt  # episodes that pick the best victim checkpoint
-    adversary_selection: NonNegativeInt  # episodes that pick the adversary run and checkpoint
-    sarsa: NonNegativeInt  # episodes Robust Sarsa fits on and is checked on
-    search: NonNegativeInt  # episodes of the β search
-    gate_selection: NonNegativeInt  # episodes that pick the gate checkpoint
-    distill: NonNegativeInt  # episodes a warm start of the adversary is distilled on
-    evaluation: NonNegativeInt  # the evaluation episodes of every method, used for nothing else
+    train: NonNegativeInt = Field(description="torch / PPO / environment seed of every training run")
+    victim_selection: NonNegativeInt = Field(description="episodes that pick the best victim checkpoint")
+    adversary_selection: NonNegativeInt = Field(
+        description="episodes that pick the adversary run and checkpoint"
+    )
+    sarsa: NonNegativeInt = Field(description="episodes Robust Sarsa fits on and is checked on")
+    search: NonNegativeInt = Field(description="episodes of the β search")
+    gate_selection: NonNegativeInt = Field(description="episodes that pick the gate checkpoint")
+    distill: NonNegativeInt = Field(description="episodes a warm start of the adversary is distilled on")
+    confirmation: NonNegativeInt = Field(
+        description="episodes of the side experiment confirming Table 1 on further episodes"
+    )
+    timing_control: NonNegativeInt = Field(description="seeds of the random-timing gates' RNGs")
+    evaluation: NonNegativeInt = Field(
+        description="the evaluation episodes of every method, used for nothing else"
+    )
+    sarsa_diagnostic: NonNegativeInt = Field(description="episodes on which Q′'s timing signal is measured")
 
     @model_validator(mode="after")
     def _apart(self) -> Seeds:
         bases = {k: v for k, v in self.model_dump().items() if k != "train"}
         ordered = sorted(bases.items(), key=lambda kv: kv[1])
-        for (ka, va), (kb, vb) in itertools.pairwise(ordered):
-            if vb - va < SEED_SPAN:
-                raise ValueError(
-                    f"seeds.{ka}={va} and seeds.{kb}={vb} are closer than {SEED_SPAN}: "
-                    "their episode seeds could overlap"
-                )
+        problems = [
+            ((kb,), f"closer than {SEED_SPAN} to {ka}={va}: their episode seeds could overlap", vb)
+            for (ka, va), (kb, vb) in itertools.pairwise(ordered)
+            if vb - va < SEED_SPAN
+        ]
+        if problems:
+            raise _invalid(problems)
         return self
 
 
 class AtlaSource(_Strict):
     """Import the task's victim and Optimal Attack from a released ATLA attack file."""
 
-    atla: str = Field(min_length=1)  # path to an ``attack-ppo-*.model`` (its embedded victim is used)
+    atla: str = Field(
+        min_length=1, description="path to an ``attack-ppo-*.model`` (its embedded victim is used)"
+    )
 
 
 #: Where a task's victim and adversary come from: trained here, or imported (see ``ssmdp.atla_import``).
@@ -74,73 +131,111 @@ Source = Literal["train"] | AtlaSource
 
 
 class PPOSettings(_Strict):
-    """SB3 PPO hyperparameters (the names are SB3's)."""
+    """SB3 PPO hyperparameters (the names and meanings are SB3's)."""
 
-    n_envs: PositiveInt
-    n_steps: PositiveInt
-    batch_size: PositiveInt
-    n_epochs: PositiveInt
-    learning_rate: PositiveFloat
-    anneal_lr: bool  # decay the learning rate linearly to 0
-    gamma: UnitOpen
-    gae_lambda: Annotated[float, Field(gt=0, le=1)]
-    clip_range: PositiveFloat
-    ent_coef: Annotated[float, Field(ge=0)]
-    vf_coef: PositiveFloat
-    max_grad_norm: PositiveFloat
-    log_std_init: float
-    net_arch: list[PositiveInt] = Field(min_length=1)
-    activation: Literal["tanh", "relu"]
+    n_envs: PositiveInt = Field(description="parallel training environments")
+    n_steps: PositiveInt = Field(description="steps per environment between updates")
+    batch_size: Annotated[int, Field(ge=2)] = Field(description="minibatch size (SB3 needs > 1)")
+    n_epochs: PositiveInt = Field(description="passes over each rollout")
+    learning_rate: PositiveFloat = Field(description="Adam step size (the initial one if annealed)")
+    anneal_lr: bool = Field(description="decay the learning rate linearly to 0")
+    gamma: UnitOpen = Field(description="discount")
+    gae_lambda: Annotated[float, Field(gt=0, le=1)] = Field(description="λ of GAE")
+    clip_range: PositiveFloat = Field(description="PPO's ratio clip")
+    ent_coef: NonNegativeFloat = Field(description="entropy bonus coefficient")
+    vf_coef: PositiveFloat = Field(description="value-loss coefficient")
+    max_grad_norm: PositiveFloat = Field(description="gradient-norm clip")
+    log_std_init: float = Field(description="initial log standard deviation of a Gaussian policy")
+    net_arch: Annotated[list[PositiveInt], Field(min_length=1)] = Field(
+        description="hidden layer widths of the policy and value networks"
+    )
+    activation: Literal["tanh", "relu"] = Field(description="hidden-layer activation")
+
+    @model_validator(mode="after")
+    def _batch_fits(self) -> PPOSettings:
+        rollout = self.n_envs * self.n_steps
+        if self.batch_size > rollout:
+            raise _invalid(
+                [(("batch_size",), f"exceeds the rollout n_envs x n_steps = {rollout}", self.batch_size)]
+            )
+        return self
 
 
-def _override(ppo: PPOSettings, override: dict[str, Any], where: str) -> PPOSettings:
-    """``ppo`` with some keys replaced, validated; unknown keys are an error naming ``where``."""
-    unknown = set(override) - set(PPOSettings.model_fields)
-    if unknown:
-        raise ValueError(f"{where}: unknown PPO keys {sorted(unknown)}")
-    return PPOSettings.model_validate({**ppo.model_dump(), **override})
+#: Some keys of :class:`PPOSettings`, each typed and ranged exactly as there; a key left out keeps
+#: the value it is merged into. (Built from PPOSettings so the two never drift apart.)
+PPOOverride = create_model(
+    "PPOOverride",
+    __base__=_Strict,
+    __doc__="Some PPOSettings keys, typed and ranged as there; the keys left out keep their base value.",
+    **{
+        name: (
+            Annotated[(field.annotation, *field.metadata)] if field.metadata else field.annotation,
+            Field(default=None, description=field.description),
+        )
+        for name, field in PPOSettings.model_fields.items()
+    },
+)
+
+
+def _as_override(value: Any) -> Any:
+    """A mapping validated as a :data:`PPOOverride`, back as a dict of the keys it sets."""
+    return PPOOverride.model_validate(value).model_dump(exclude_unset=True)
+
+
+#: One override of PPO keys, validated by :data:`PPOOverride` (errors name the key inside it) and
+#: kept as a plain ``{key: value}`` dict, so ``{**override}`` works.
+Override = Annotated[dict[str, PPOValue], BeforeValidator(_as_override)]
+
+
+def _merged(ppo: PPOSettings, override: dict[str, Any], loc: tuple[str | int, ...]) -> PPOSettings:
+    """``ppo`` with ``override``'s keys replaced, validated as PPOSettings; errors are placed at ``loc``."""
+    try:
+        return PPOSettings.model_validate({**ppo.model_dump(), **override})
+    except ValidationError as err:
+        raise _invalid([(loc + tuple(e["loc"]), e["msg"], e["input"]) for e in err.errors()]) from None
 
 
 class VictimSettings(_Strict):
     """Victim training: PPO on the task with VecNormalize, keeping the best checkpoint."""
 
     ppo: PPOSettings
-    overrides: dict[str, dict[str, PPOValue]]  # per task, PPO keys that differ from `ppo`
-    clip_obs: PositiveFloat  # VecNormalize clip of observations and rewards
-    eval_every: PositiveInt  # env steps between selection evaluations
-    selection_episodes: PositiveInt
-    final_episodes: PositiveInt
-    timesteps: dict[str, PositiveInt]
+    overrides: dict[Task, Override] = Field(description="per task, the PPO keys that differ from `ppo`")
+    clip_obs: PositiveFloat = Field(description="VecNormalize clip of observations and rewards")
+    eval_every: PositiveInt = Field(description="env steps between selection evaluations")
+    selection_episodes: EpisodeCount = Field(
+        description="seeds.victim_selection episodes per selection evaluation"
+    )
+    final_episodes: EpisodeCount = Field(description="seeds.evaluation episodes for the natural return")
+    timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of training")
 
     def ppo_for(self, task: str) -> PPOSettings:
         """``ppo`` with the task's overrides applied."""
-        override = self.overrides.get(task, {})
-        return _override(self.ppo, override, f"overrides.{task}") if override else self.ppo
+        override = self.overrides.get(task, {})  # type: ignore[call-overload]
+        return _merged(self.ppo, override, ("overrides", task)) if override else self.ppo
 
     @model_validator(mode="after")
-    def _overrides_known(self) -> VictimSettings:
-        for task, override in self.overrides.items():
-            _override(self.ppo, override, f"overrides.{task}")
+    def _overrides_valid(self) -> VictimSettings:
+        for task in self.overrides:
+            self.ppo_for(task)
         return self
 
 
 class DistillSettings(_Strict):
     """The warm start of h (:mod:`ssmdp.warm_start`): a greedy PGD attack distilled by DAgger."""
 
-    pgd_steps: PositiveInt  # sign-gradient steps of the greedy teacher, each ε/4
-    rounds: PositiveInt  # round 0 on the teacher's own episodes, then on the student's
-    episodes: PositiveInt  # seeds.distill episodes per round
-    iterations: PositiveInt  # Adam steps per round, on all states gathered so far
-    learning_rate: PositiveFloat
-    batch_size: PositiveInt
+    pgd_steps: PositiveInt = Field(description="sign-gradient steps of the greedy teacher, each ε/4")
+    rounds: PositiveInt = Field(description="round 0 on the teacher's own episodes, then on the student's")
+    episodes: EpisodeCount = Field(description="seeds.distill episodes per round")
+    iterations: PositiveInt = Field(description="Adam steps per round, on all states gathered so far")
+    learning_rate: PositiveFloat = Field(description="Adam step size")
+    batch_size: PositiveInt = Field(description="states per Adam step")
 
     @model_validator(mode="after")
     def _seeds_fit(self) -> DistillSettings:
-        if self.rounds * self.episodes > SEED_SPAN:
-            raise ValueError(
-                f"rounds x episodes = {self.rounds * self.episodes} exceeds {SEED_SPAN}, "
-                "the episodes one seed base has"
-            )
+        total = self.rounds * self.episodes
+        if total > SEED_SPAN:
+            msg = f"rounds x episodes = {total} exceeds {SEED_SPAN}, the episodes one seed base has"
+            raise _invalid([((), msg, total)])
         return self
 
 
@@ -148,107 +243,176 @@ class AdversarySettings(_Strict):
     """The Optimal Attack h: PPO in the SA-MDP, a small per-task scan over overrides of ``ppo``."""
 
     ppo: PPOSettings
-    # per task, the scan's runs; each entry overrides some ppo keys
-    scan: dict[str, Annotated[list[dict[str, float]], Field(min_length=1)]]
-    # per task, whether every scan run starts from `distill`'s warm start instead of from scratch
-    warm_start: dict[str, bool]
+    scan: dict[Task, Annotated[list[Override], Field(min_length=1)]] = Field(
+        description="per task, the scan's runs; each entry overrides some `ppo` keys"
+    )
+    warm_start: dict[Task, bool] = Field(
+        description="per task, whether every scan run starts from `distill`'s warm start, not from scratch"
+    )
     distill: DistillSettings
-    eval_every: PositiveInt
-    selection_episodes: PositiveInt
-    final_episodes: PositiveInt
-    timesteps: dict[str, PositiveInt]
+    eval_every: PositiveInt = Field(description="env steps between selection evaluations")
+    selection_episodes: EpisodeCount = Field(
+        description="seeds.adversary_selection episodes per selection evaluation"
+    )
+    final_episodes: EpisodeCount = Field(description="seeds.evaluation episodes for the reported return")
+    timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each scan run")
 
     def scan_settings(self, task: str) -> list[PPOSettings]:
         """The PPO settings of each of the task's scan runs."""
         return [
-            _override(self.ppo, override, f"scan.{task}[{i}]") for i, override in enumerate(self.scan[task])
+            _merged(self.ppo, override, ("scan", task, i))
+            for i, override in enumerate(self.scan[task])  # type: ignore[index]
         ]
 
     @model_validator(mode="after")
-    def _scan_keys_known(self) -> AdversarySettings:
+    def _scan_valid(self) -> AdversarySettings:
         for task in self.scan:
             self.scan_settings(task)
         return self
 
 
+class SarsaDiagnosticSettings(_Strict):
+    """Where Q′'s timing signal is measured against simulated one-step deviations."""
+
+    states: PositiveInt = Field(description="states visited under the Optimal Attack at which it is measured")
+    episodes: EpisodeCount = Field(description="seeds.sarsa_diagnostic episodes those states are drawn from")
+    horizon: PositiveInt = Field(description="steps simulated after the one-step deviation")
+    gamma: UnitOpen = Field(description="discount of the simulated returns")
+
+
 class SarsaSettings(_Strict):
     """Robust Sarsa (Zhang et al. 2020): Q′(x, a) of the victim, fitted on its own transitions."""
 
-    hidden: list[PositiveInt] = Field(min_length=1)  # ReLU layer widths of the Q′ network
-    learning_rate: PositiveFloat  # Adam
-    batch_size: PositiveInt
-    iterations: PositiveInt  # gradient steps
-    gamma: UnitOpen
-    target_update: PositiveInt  # gradient steps between refreshes of the target network
-    radius: NonNegativeFloat  # final L∞ radius ρ of the ball around the action a (action units)
-    ramp_fraction: Annotated[float, Field(gt=0, le=1)]  # ρ ramps from 0 over this share of iterations
-    weight: NonNegativeFloat  # λ of the robustness regularizer; 0 is plain Sarsa
-    train_episodes: PositiveInt  # seeds.sarsa episodes Q′ is fitted on
-    heldout_episodes: PositiveInt  # the episodes after those, for checking Q′ against measured returns
+    hidden: Annotated[list[PositiveInt], Field(min_length=1)] = Field(
+        description="ReLU layer widths of the Q′ network"
+    )
+    learning_rate: PositiveFloat = Field(description="Adam step size")
+    batch_size: PositiveInt = Field(description="transitions per gradient step")
+    iterations: PositiveInt = Field(description="gradient steps")
+    gamma: UnitOpen = Field(description="discount of the Sarsa target")
+    target_update: PositiveInt = Field(description="gradient steps between refreshes of the target network")
+    radius: NonNegativeFloat = Field(
+        description="final L∞ radius ρ of the ball around the action a (action units)"
+    )
+    ramp_fraction: Annotated[float, Field(gt=0, le=1)] = Field(
+        description="ρ ramps up from 0 over this share of the iterations"
+    )
+    weight: NonNegativeFloat = Field(description="λ of the robustness regularizer; 0 is plain Sarsa")
+    train_episodes: EpisodeCount = Field(description="seeds.sarsa episodes Q′ is fitted on")
+    stochastic_episodes: NonNegativeEpisodeCount = Field(
+        description="further behaviour episodes where the victim samples from its Gaussian policy"
+    )
+    attack_rates: list[Probability] = Field(
+        description="random-timing attacks by h on further behaviour episodes, one probability each"
+    )
+    attacked_episodes: NonNegativeEpisodeCount = Field(description="behaviour episodes per attack rate")
+    heldout_episodes: EpisodeCount = Field(
+        description="the episodes after all those, for checking Q′ against measured returns"
+    )
+    diagnostic: SarsaDiagnosticSettings
 
     @model_validator(mode="after")
     def _consistent(self) -> SarsaSettings:
+        problems = []
         if self.target_update > self.iterations:
-            raise ValueError(
-                f"target_update={self.target_update} exceeds iterations={self.iterations}: "
-                "the target network would never be refreshed"
+            problems.append(
+                (
+                    ("target_update",),
+                    f"exceeds iterations={self.iterations}: the target network would never be refreshed",
+                    self.target_update,
+                )
             )
-        total = self.train_episodes + self.heldout_episodes
+        total = (
+            self.train_episodes
+            + self.stochastic_episodes
+            + len(self.attack_rates) * self.attacked_episodes
+            + self.heldout_episodes
+        )
         if total > SEED_SPAN:
-            raise ValueError(
-                f"train_episodes + heldout_episodes = {total} exceeds {SEED_SPAN}, "
-                "the episodes one seed base has"
+            problems.append(
+                (
+                    (),
+                    "train_episodes + stochastic_episodes + len(attack_rates) x attacked_episodes"
+                    f" + heldout_episodes = {total} exceeds {SEED_SPAN}, the episodes one seed base has",
+                    total,
+                )
             )
+        if problems:
+            raise _invalid(problems)
         return self
 
 
 class TentativeSettings(_Strict):
     """The β search of the Tentative Frame Attack: β = quantiles of t(x) on clean search episodes."""
 
-    quantiles: list[Annotated[float, Field(ge=0, le=1)]] = Field(min_length=1)
-    episodes: PositiveInt  # seeds.search episodes per β
-    rule: Literal["lowest_return", "fewest_attacks_within"]
-    tolerance: Annotated[float, Field(ge=0, le=1)]  # share of the clean-to-OA gap, for the rule
+    quantiles: Annotated[list[Probability], Field(min_length=1), AfterValidator(_increasing)] = Field(
+        description="the β grid, as quantiles of t(x); strictly increasing (a monotone grid)"
+    )
+    episodes: EpisodeCount = Field(description="seeds.search episodes per β")
+    rule: Literal["lowest_return", "fewest_attacks_within"] = Field(description="how β* is picked")
+    tolerance: Probability = Field(description="share of the clean-to-OA gap, for the rule")
 
-    @model_validator(mode="after")
-    def _increasing(self) -> TentativeSettings:
-        if any(b <= a for a, b in itertools.pairwise(self.quantiles)):
-            raise ValueError(
-                f"quantiles must be strictly increasing (a monotone β grid), got {self.quantiles}"
-            )
-        return self
+
+class FrontierSettings(_Strict):
+    """The attack-cost frontier: gates trained with several costs λ per attacked step."""
+
+    attack_costs: dict[
+        Task,
+        Annotated[list[NonNegativeFloat], Field(min_length=1), AfterValidator(_increasing)],
+    ] = Field(description="per task, the costs λ per attacked step of the frontier's runs (increasing)")
+    train_seeds: Annotated[list[NonNegativeInt], Field(min_length=1), AfterValidator(_distinct)] = Field(
+        description="the PPO seeds of every frontier run"
+    )
+    timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each frontier run")
 
 
 class GateSettings(_Strict):
     """The Optimal Frame Attack's gate: PPO (Discrete(2)) in the SS-MDP."""
 
     ppo: PPOSettings
-    attack_cost: Annotated[float, Field(ge=0)]  # λ per attacked step; 0 is the paper's setting
-    show_delta: bool  # the gate also observes δ(x)
-    init_attack_prob: Annotated[float, Field(gt=0, lt=1)]  # P(g = 1) of the untrained gate
-    eval_every: PositiveInt
-    selection_episodes: PositiveInt
-    timesteps: dict[str, PositiveInt]
+    attack_cost: NonNegativeFloat = Field(description="λ per attacked step; 0 is the paper's setting")
+    show_delta: bool = Field(description="the gate also observes δ(x)")
+    init_attack_prob: UnitOpen = Field(description="P(g = 1) of the untrained gate")
+    eval_every: PositiveInt = Field(description="env steps between selection evaluations")
+    selection_episodes: EpisodeCount = Field(
+        description="seeds.gate_selection episodes per selection evaluation"
+    )
+    timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of training")
+    frontier: FrontierSettings
 
 
 class EvaluateSettings(_Strict):
-    episodes: PositiveInt  # seeds.evaluation episodes per method
+    """The final evaluation of every method."""
+
+    episodes: EpisodeCount = Field(description="seeds.evaluation episodes per method")
+    random_rates: Annotated[list[UnitOpen], Field(min_length=1), AfterValidator(_increasing)] = Field(
+        description="attack probabilities of the random-timing curve (strictly increasing)"
+    )
+    bootstrap_reps: PositiveInt = Field(description="stratified-bootstrap resamples for confidence intervals")
 
 
 class ReportSettings(_Strict):
-    dpi: PositiveInt  # Fig. 2 resolution
+    """The look of Table 1 / Fig. 2."""
+
+    dpi: PositiveInt = Field(description="Fig. 2 resolution")
 
 
 class Params(_Strict):
     """The whole of ``params.yaml``."""
 
-    tasks: list[str] = Field(min_length=1)
-    frame_attack_tasks: list[str]  # the tasks stages sarsa … report run for; a subset of `tasks`
-    epsilon: dict[str, UnitOpen]
-    source: dict[str, Source]  # per task: "train", or {atla: path} to import Zhang et al.'s models
+    tasks: TaskList = Field(description="the tasks the pipeline runs over")
+    frame_attack_tasks: TaskList = Field(
+        description="the tasks stages sarsa … report run for; a subset of `tasks`"
+    )
+    epsilon: dict[Task, UnitOpen] = Field(description="per task, the L∞ attack budget ε")
+    source: dict[Task, Source] = Field(
+        description='per task: "train", or {atla: path} to import Zhang et al.\'s models'
+    )
     seeds: Seeds
-    rollout_envs: PositiveInt  # parallel episodes in every evaluation rollout
-    torch_threads: PositiveInt  # CPU threads of torch in every stage (results depend on it, slightly)
+    rollout_envs: PositiveInt = Field(description="parallel episodes in every evaluation rollout")
+    torch_threads: PositiveInt = Field(
+        description="CPU threads of torch in every stage (results depend on it, slightly)"
+    )
     victim: VictimSettings
     adversary: AdversarySettings
     sarsa: SarsaSettings
@@ -258,42 +422,46 @@ class Params(_Strict):
     report: ReportSettings
 
     @model_validator(mode="after")
-    def _tasks_known_and_covered(self) -> Params:
-        for task in self.tasks:
-            if task not in TASKS:
-                raise ValueError(f"tasks: unknown task {task!r}; allowed: {', '.join(TASKS)}")
-        if len(set(self.tasks)) != len(self.tasks):
-            raise ValueError(f"tasks: {self.tasks} lists a task twice")
-        outside = [t for t in self.frame_attack_tasks if t not in self.tasks]
-        if outside:
-            raise ValueError(f"frame_attack_tasks: {outside} not in tasks {self.tasks}")
-        per_task = (
-            ("epsilon", self.epsilon),
-            ("source", self.source),
-            ("victim.timesteps", self.victim.timesteps),
-            ("victim.overrides", self.victim.overrides),
-            ("adversary.scan", self.adversary.scan),
-            ("adversary.timesteps", self.adversary.timesteps),
-            ("adversary.warm_start", self.adversary.warm_start),
-            ("gate.timesteps", self.gate.timesteps),
-        )
-        for section, table in per_task:
-            for task in table:
-                if task not in TASKS:
-                    raise ValueError(f"{section}: unknown task {task!r}; allowed: {', '.join(TASKS)}")
-            missing = [t for t in self.tasks if t not in table]
-            if missing:
-                raise ValueError(f"{section}: no value for {', '.join(missing)}")
+    def _tasks_covered(self) -> Params:
+        problems: list[tuple[tuple[str | int, ...], str, Any]] = [
+            (("frame_attack_tasks", i), f"{t} is not in tasks {self.tasks}", t)
+            for i, t in enumerate(self.frame_attack_tasks)
+            if t not in self.tasks
+        ]
+        per_task = {
+            ("epsilon",): self.epsilon,
+            ("source",): self.source,
+            ("victim", "timesteps"): self.victim.timesteps,
+            ("victim", "overrides"): self.victim.overrides,
+            ("adversary", "scan"): self.adversary.scan,
+            ("adversary", "timesteps"): self.adversary.timesteps,
+            ("adversary", "warm_start"): self.adversary.warm_start,
+            ("gate", "timesteps"): self.gate.timesteps,
+        }
+        per_frame_attack_task = {
+            ("gate", "frontier", "attack_costs"): self.gate.frontier.attack_costs,
+            ("gate", "frontier", "timesteps"): self.gate.frontier.timesteps,
+        }
+        for tables, needed in ((per_task, self.tasks), (per_frame_attack_task, self.frame_attack_tasks)):
+            for loc, table in tables.items():
+                missing = [t for t in needed if t not in table]
+                if missing:
+                    problems.append((loc, f"no value for {', '.join(missing)}", table))
+        if problems:
+            raise _invalid(problems)
         return self
 
 
 def _describe(err: ValidationError) -> str:
     lines = []
     for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "<top level>"
+        loc, msg = e["loc"], e["msg"].removeprefix("Value error, ")
+        if loc and loc[-1] == "[key]":  # a bad key of a mapping, e.g. an unknown task
+            loc, msg = loc[:-1], msg.replace("Input should be", "the key should be", 1)
+        key = ".".join(str(p) for p in loc) or "<top level>"
         value = e.get("input")
         shown = "" if isinstance(value, dict) else f" (got {value!r})"
-        lines.append(f"  {key}: {e['msg']}{shown}")
+        lines.append(f"  {key}: {msg}{shown}")
     return "invalid params:\n" + "\n".join(lines)
 
 
@@ -307,17 +475,54 @@ def parse_params(raw: Any) -> Params:
         raise ConfigError(_describe(err)) from None
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that rejects a key written twice in one mapping (PyYAML keeps the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        self.flatten_mapping(node)
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                duplicate = key in seen
+                seen.add(key)
+            except TypeError:  # unhashable: the base class reports it
+                continue
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping",
+                    node.start_mark,
+                    f"found the key {key!r} twice",
+                    key_node.start_mark,
+                )
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_params(path: str | Path = "params.yaml") -> Params:
-    """Read and validate ``params.yaml``."""
+    """Read and validate ``params.yaml`` (UTF-8 YAML, a mapping at the top level)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"params file not found: {path}")
-    with path.open() as f:
-        try:
-            raw = yaml.safe_load(f)
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path} is not valid YAML: {err}") from None
-    return parse_params(raw)
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path} is not UTF-8 text: byte {data[err.start]:#04x} on line {line} (offset {err.start})"
+        ) from None
+    try:
+        raw = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path} is not valid YAML: {err}") from None
+    if raw is None:
+        raise ConfigError(f"{path} is empty: it must map every key of the params to its value")
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: params must be a mapping at the top level, got {type(raw).__name__}")
+    try:
+        return parse_params(raw)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
 
 
 def episode_seeds(base: int, n: int) -> list[int]:

@@ -22,6 +22,10 @@ import yaml
 REPO = Path(__file__).resolve().parent.parent
 #: Not copied: the paper-scale artefacts (the demo makes its own) and local state.
 ARTEFACTS = ("data", "executed", "results", "dvc.lock")
+#: Marks a directory as a scratch copy made here, so that only such a directory is ever replaced.
+SCRATCH_MARKER = ".ssmdp-scratch"
+#: Lines of the pipeline's log the demo shows as it runs: stage starts and the stages' progress.
+PROGRESS_PREFIXES = ("Running stage", "Stage ", "[", "ERROR")
 
 
 def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
@@ -49,12 +53,22 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
             iterations=50,
             target_update=10,
             train_episodes=2,
+            stochastic_episodes=1,
+            attack_rates=[0.5],
+            attacked_episodes=1,
             heldout_episodes=2,
+            diagnostic={"states": 4, "episodes": 1, "horizon": 5, "gamma": 0.99},
         )
     if "tentative" in raw:
         raw["tentative"].update(quantiles=[0.25, 0.5, 0.75], episodes=2)
+    if "gate" in raw:
+        raw["gate"]["frontier"] = {
+            "attack_costs": {task: [0.5]},
+            "train_seeds": [1],
+            "timesteps": {task: 256},
+        }
     if "evaluate" in raw:
-        raw["evaluate"]["episodes"] = 3
+        raw["evaluate"].update(episodes=3, random_rates=[0.5], bootstrap_reps=50)
     return raw
 
 
@@ -65,8 +79,15 @@ def scratch_copy(dest: str | Path, repo: str | Path = REPO, keep_artefacts: bool
     and params are refreshed, so ``dvc repro`` there reruns just what changed since.
     """
     repo, dest = Path(repo), Path(dest)
+    if dest.exists() and any(dest.iterdir()) and not (dest / SCRATCH_MARKER).is_file():
+        raise FileExistsError(
+            f"{dest} exists and is not a scratch copy made by ssmdp ({SCRATCH_MARKER} missing): "
+            "refusing to overwrite it; choose another --dest or remove it yourself"
+        )
     if dest.exists() and not keep_artefacts:
         shutil.rmtree(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / SCRATCH_MARKER).write_text("a scratch copy of ssmdp; ssmdp.demo may replace this directory\n")
     files = subprocess.run(
         ["git", "ls-files", "-z"], cwd=repo, check=True, capture_output=True, text=True
     ).stdout.split("\0")
@@ -89,6 +110,22 @@ def dvc(args: list[str], cwd: Path, capture: bool = True) -> subprocess.Complete
     )
 
 
+def dvc_with_progress(args: list[str], cwd: Path, log: Path) -> int:
+    """Run DVC in ``cwd``, its whole output to ``log`` and its progress lines to stdout as they come."""
+    bindir = str(Path(sys.executable).parent)
+    env = {**os.environ, "PATH": bindir + os.pathsep + os.environ.get("PATH", "")}
+    with log.open("w") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, text=True,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        for line in proc.stdout:
+            out.write(line)
+            if line.startswith(PROGRESS_PREFIXES):
+                print(line.rstrip(), flush=True)
+        return proc.wait()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dest", default="/tmp/ssmdp-demo")
@@ -97,11 +134,11 @@ def main() -> None:
     dest = scratch_copy(args.dest)
     params = tiny_params(yaml.safe_load((dest / "params.yaml").read_text()), args.task)
     (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    print(f"running the pipeline on tiny settings in {dest} ...", flush=True)
-    proc = dvc(["repro"], dest)
-    print(proc.stdout[-4000:], proc.stderr[-4000:], sep="\n")
-    if proc.returncode:
-        sys.exit(proc.returncode)
+    print(f"running the pipeline on tiny settings in {dest} (full log: {dest}/demo.log) ...", flush=True)
+    code = dvc_with_progress(["repro"], dest, dest / "demo.log")
+    if code:
+        print(f"the pipeline failed; see {dest}/demo.log", file=sys.stderr)
+        sys.exit(code)
     print(f"done: see {dest}/executed/ for the executed notebooks and {dest}/results/ for Table 1 and Fig. 2")
 
 

@@ -1,7 +1,13 @@
 """The final evaluation: every method on the same evaluation episodes, through the one rollout loop.
 
 Methods (the paper's Table 1 rows): ``none`` (clean), ``optimal_attack`` (h every step),
-``tentative_frame`` (h when t(x) > β*), ``optimal_frame`` (h when the learned gate says so).
+``tentative_frame`` (h when t(x) > β*), ``optimal_frame`` (h when the learned gate says so), and
+the control of each frame attack: ``random_at_tentative_frame`` / ``random_at_optimal_frame``,
+h at random steps with the probability that frame attack attacked with (:class:`RandomGate`).
+
+Beside them, the rate–damage curves on the same episodes: random timing over
+``evaluate.random_rates`` and the Tentative Frame Attack over the β grid of its search. A *timing
+gain* is a frame attack's return minus its control's, paired per episode seed (:mod:`ssmdp.stats`).
 """
 
 from __future__ import annotations
@@ -9,12 +15,19 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from ssmdp.rollout import Adversary, Gate, rollout
+from ssmdp.rollout import Adversary, Gate, RolloutResult, rollout
 from ssmdp.victim import Victim
 
-METHODS = ("none", "optimal_attack", "tentative_frame", "optimal_frame")
+FRAME_ATTACKS = ("tentative_frame", "optimal_frame")
+METHODS = ("none", "optimal_attack", *FRAME_ATTACKS, *(f"random_at_{m}" for m in FRAME_ATTACKS))
+
+
+def _report(name: str, res: RolloutResult) -> None:
+    s = res.summary()
+    print(f"[evaluate] {name:26s} {s['mean']:9.1f} ± {s['std']:7.1f}  attack rate {s['attack_rate']:.3f}")
 
 
 def evaluate_methods(
@@ -24,59 +37,114 @@ def evaluate_methods(
     gates: dict[str, Gate | None],
     seeds: Sequence[int],
     n_envs: int,
-) -> tuple[pd.DataFrame, dict[str, dict]]:
-    """Run each method on ``seeds``.
-
-    Args:
-        gates: method name → gate; ``None`` means h on every step. ``none`` is always run (no attack).
-
-    Returns:
-        One row per method and episode (``method, seed, return, length, attack_rate``), and
-        ``{method: {mean, std, attack_rate, episodes}}``.
-    """
-    frames, summary = [], {}
+) -> dict[str, RolloutResult]:
+    """Run ``none`` (no attack) and each of ``gates`` on ``seeds`` (method → gate; ``None``: every step)."""
     plan: dict[str, tuple[Adversary | None, Gate | None]] = {"none": (None, None)}
     plan.update({name: (adversary, gate) for name, gate in gates.items()})
+    results = {}
     for method, (adv, gate) in plan.items():
-        res = rollout(victim, task, seeds, adversary=adv, gate=gate, n_envs=n_envs)
-        summary[method] = res.summary()
-        frames.append(res.to_frame().assign(method=method))
-        s = summary[method]
-        print(
-            f"[evaluate] {method:16s} {s['mean']:9.1f} ± {s['std']:7.1f}  attack rate {s['attack_rate']:.3f}"
+        results[method] = rollout(victim, task, seeds, adversary=adv, gate=gate, n_envs=n_envs)
+        _report(method, results[method])
+    return results
+
+
+def random_controls(
+    victim: Victim,
+    task: str,
+    adversary: Adversary,
+    results: dict[str, RolloutResult],
+    seeds: Sequence[int],
+    n_envs: int,
+    gate_seed: int,
+) -> dict[str, RolloutResult]:
+    """For each frame attack in ``results``, h at random timing with its measured attack rate."""
+    from ssmdp.gates import RandomGate
+
+    controls = {}
+    for i, method in enumerate(m for m in FRAME_ATTACKS if m in results):
+        gate = RandomGate(results[method].summary()["attack_rate"], seed=gate_seed + i)
+        controls[f"random_at_{method}"] = rollout(
+            victim, task, seeds, adversary=adversary, gate=gate, n_envs=n_envs
         )
-    episodes = pd.concat(frames, ignore_index=True)[["method", "seed", "return", "length", "attack_rate"]]
-    return episodes, summary
+        _report(f"random_at_{method}", controls[f"random_at_{method}"])
+    return controls
+
+
+def curve_row(kind: str, parameter: float, res: RolloutResult, reps: int, seed: int) -> dict:
+    """One point of a rate–damage curve: its parameter, attack rate and return with a 95 % CI."""
+    from ssmdp.stats import interval
+
+    est = interval(res.returns, reps, seed)
+    s = res.summary()
+    return {
+        "kind": kind,
+        "parameter": parameter,
+        "attack_rate": s["attack_rate"],
+        "return_mean": s["mean"],
+        "return_std": s["std"],
+        "ci_low": est["ci_low"],
+        "ci_high": est["ci_high"],
+        "episodes": s["episodes"],
+    }
 
 
 def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) -> tuple[pd.DataFrame, dict]:
-    """The ``evaluate`` stage: load π, h, Q′ with β* and the learned gate from ``data_dir``, run
-    every method on the evaluation episodes, write ``episodes.csv`` and ``summary.json``."""
+    """The ``evaluate`` stage: load π, h, Q′ with β* and the learned gate from ``data_dir``, run every
+    method and the curves on the evaluation episodes; write ``episodes.csv``, ``curves.csv`` and
+    ``summary.json`` (``{"methods": {method: {mean, std, attack_rate, episodes}}, "timing_gain":
+    {frame attack: Gain}}``)."""
     from functools import partial
 
     import torch
 
+    from ssmdp.artefacts import Q_FILE
     from ssmdp.attacks import OptimalAttack
     from ssmdp.config import episode_seeds
-    from ssmdp.gates import LearnedGate, Tentative
+    from ssmdp.gates import LearnedGate, RandomGate, Tentative
     from ssmdp.io import atomic_save, read_json, write_json
     from ssmdp.sarsa import load_q, q_values
+    from ssmdp.stats import paired_gain
 
     torch.set_num_threads(params.torch_threads)
     data_dir, out_dir = Path(data_dir), Path(out_dir)
+    ev, n_envs = params.evaluate, params.rollout_envs
     victim = Victim.load(data_dir / "victim", task)
-    adversary = OptimalAttack.load(data_dir / "adversary", params.epsilon[task], victim.obs_dim)
-    qnet = load_q(data_dir / "sarsa" / "q.pt", obs_dim=victim.obs_dim, act_dim=victim.act_dim)
+    adversary = OptimalAttack.load(data_dir / "adversary", params.epsilon[task], victim)
+    qnet = load_q(data_dir / "sarsa" / Q_FILE, victim=victim)
+    q = partial(q_values, qnet)
     beta = read_json(data_dir / "tentative" / "beta.json")["beta"]
-    gate = LearnedGate.load(data_dir / "gate" / "model.zip", victim.obs_dim, params.gate.show_delta)
-    gates = {
-        "optimal_attack": None,
-        "tentative_frame": Tentative(partial(q_values, qnet), victim, beta),
-        "optimal_frame": gate,
+    gate = LearnedGate.load(data_dir / "gate", victim, params.gate.show_delta, adversary)
+    gates = {"optimal_attack": None, "tentative_frame": Tentative(q, victim, beta), "optimal_frame": gate}
+    seeds = episode_seeds(params.seeds.evaluation, ev.episodes)
+    results = evaluate_methods(victim, task, adversary, gates, seeds, n_envs)
+    control_seed = params.seeds.timing_control
+    results.update(random_controls(victim, task, adversary, results, seeds, n_envs, control_seed))
+
+    boot = partial(curve_row, reps=ev.bootstrap_reps, seed=control_seed)
+    rows = [boot("clean", 0.0, results["none"]), boot("random", 1.0, results["optimal_attack"])]
+    attacked = partial(rollout, victim, task, seeds, adversary=adversary, n_envs=n_envs)
+    for i, p in enumerate(ev.random_rates):
+        rows.append(boot("random", p, attacked(gate=RandomGate(p, seed=control_seed + 100 + i))))
+    betas = pd.read_csv(data_dir / "tentative" / "sweep.csv")["beta"]
+    for b in betas[np.isfinite(betas)]:
+        rows.append(boot("tentative", float(b), attacked(gate=Tentative(q, victim, float(b)))))
+    print(f"[evaluate] curves: {len(ev.random_rates)} random rates, {int(np.isfinite(betas).sum())} β")
+    curves = pd.DataFrame(rows).sort_values(["kind", "attack_rate"], kind="stable")
+
+    gains = {
+        m: paired_gain(results[m].returns, results[f"random_at_{m}"].returns, ev.bootstrap_reps, control_seed)
+        for m in FRAME_ATTACKS
     }
-    seeds = episode_seeds(params.seeds.evaluation, params.evaluate.episodes)
-    episodes, summary = evaluate_methods(victim, task, adversary, gates, seeds, params.rollout_envs)
+    for m, g in gains.items():
+        print(
+            f"[evaluate] timing gain of {m}: {g['mean']:+.1f} "
+            f"(95% CI {g['ci_low']:+.1f} … {g['ci_high']:+.1f}, P(better) {g['p_better']:.2f})"
+        )
+    summary = {"methods": {m: r.summary() for m, r in results.items()}, "timing_gain": gains}
+    episodes = pd.concat([r.to_frame().assign(method=m) for m, r in results.items()], ignore_index=True)
+    episodes = episodes[["method", "seed", "return", "length", "attack_rate"]]
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
+    atomic_save(out_dir / "curves.csv", lambda p: curves.to_csv(p, index=False))
     write_json(out_dir / "summary.json", summary)
     return episodes, summary

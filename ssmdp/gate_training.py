@@ -17,6 +17,7 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
+from ssmdp.artefacts import MODEL_FILE, victim_identity, write_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import Params, episode_seeds
 from ssmdp.envs import check_task
@@ -25,9 +26,7 @@ from ssmdp.io import atomic_save, write_json
 from ssmdp.ppo import SelectBest, build_ppo
 from ssmdp.rollout import rollout
 from ssmdp.ss_mdp import SSMDP
-from ssmdp.victim import Victim
-
-MODEL_FILE = "model.zip"
+from ssmdp.victim import CheckpointError, Victim
 
 
 def bias_towards_attack(policy: torch.nn.Module, attack_prob: float) -> None:
@@ -42,16 +41,45 @@ def bias_towards_attack(policy: torch.nn.Module, attack_prob: float) -> None:
         head.bias[1] = float(np.log(attack_prob / (1.0 - attack_prob)))
 
 
+def save_gate(
+    model, directory: str | Path, victim: Victim, adversary: OptimalAttack, show_delta: bool
+) -> dict:
+    """Write a gate artefact: ``model.zip`` (SB3's save), then its ``manifest.json`` naming the
+    victim, the adversary (its ``model.zip``'s sha256), ε and ``show_delta``. Returns the manifest.
+
+    ``victim`` and ``adversary`` are as :meth:`Victim.load` and :meth:`OptimalAttack.load` return them.
+    """
+    task, fingerprint = victim_identity(victim, "gate")
+    if adversary.sha256 is None:
+        raise CheckpointError("a gate is saved for an adversary loaded with OptimalAttack.load (its sha256)")
+    directory = Path(directory)
+    atomic_save(directory / MODEL_FILE, model.save)
+    return write_manifest(
+        directory,
+        "gate",
+        task,
+        victim.obs_dim,
+        victim.act_dim,
+        [MODEL_FILE],
+        policy=model.policy,
+        victim_sha256=fingerprint,
+        adversary_sha256=adversary.sha256,
+        epsilon=float(adversary.epsilon),
+        show_delta=bool(show_delta),
+    )
+
+
 def train_gate(
     task: str, params: Params, victim_dir: str | Path, adversary_dir: str | Path, out_dir: str | Path
 ) -> dict:
-    """Train the gate; write ``model.zip``, ``metrics.json`` and ``curve.csv`` to ``out_dir``."""
+    """Train the gate; write ``model.zip``, ``manifest.json``, ``metrics.json`` and ``curve.csv`` to
+    ``out_dir``."""
     check_task(task)
     torch.set_num_threads(params.torch_threads)
     s = params.gate
     eps = params.epsilon[task]
     victim = Victim.load(victim_dir, task)
-    adversary = OptimalAttack.load(adversary_dir, eps, victim.obs_dim)
+    adversary = OptimalAttack.load(adversary_dir, eps, victim)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     seeds = episode_seeds(params.seeds.gate_selection, s.selection_episodes)
@@ -83,7 +111,10 @@ def train_gate(
 
     # The untrained gate is scored too, so the kept checkpoint is never worse than the start (≈ OA).
     select = SelectBest(
-        s.eval_every, evaluate, lambda m: atomic_save(out_dir / MODEL_FILE, m.save), include_start=True
+        s.eval_every,
+        evaluate,
+        lambda m: save_gate(m, out_dir, victim, adversary, s.show_delta),
+        include_start=True,
     )
     t0 = time.perf_counter()
     model.learn(total_timesteps=s.timesteps[task], callback=select)

@@ -6,11 +6,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from ssmdp.victim import CheckpointError, Victim
+
+if TYPE_CHECKING:
+    from ssmdp.attacks import OptimalAttack
 
 QFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -85,23 +89,46 @@ class LearnedGate:
         return self.policy.get_distribution(torch.as_tensor(obs)).get_actions(deterministic=True).numpy()
 
     @classmethod
-    def load(cls, path: str | Path, obs_dim: int, show_delta: bool) -> LearnedGate:
-        """Load an SB3 PPO gate and check it observes what the rollout will show it."""
-        import zipfile
+    def load(
+        cls, path: str | Path, victim: Victim, show_delta: bool, adversary: OptimalAttack
+    ) -> LearnedGate:
+        """Load the gate artefact at ``path`` (its ``model.zip``, or the directory holding it) for
+        ``victim`` and ``adversary``, to be shown ``[x, δ]`` if ``show_delta`` else ``x``.
 
-        from stable_baselines3 import PPO
+        The manifest must name the victim's task and fingerprint, the ``sha256`` of the
+        adversary's ``model.zip``, its ε and ``show_delta``: the gate learned *when* to apply that
+        adversary to that victim. Any mismatch is a :class:`CheckpointError` naming both values;
+        nothing in the files is executed.
+        """
+        from ssmdp.artefacts import (
+            MANIFEST_FILE,
+            expect,
+            load_ppo_policy,
+            model_path,
+            read_manifest,
+            victim_identity,
+        )
 
-        path = Path(path)
-        if not path.is_file():
-            raise CheckpointError(f"gate checkpoint missing: {path}")
-        try:
-            model = PPO.load(path, device="cpu")
-        except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError) as err:
-            raise CheckpointError(f"{path} is not a readable SB3 PPO checkpoint: {err}") from None
-        expected = (obs_dim * (2 if show_delta else 1),)
-        if model.observation_space.shape != expected or getattr(model.action_space, "n", None) != 2:
+        path = model_path(path)
+        task, fingerprint = victim_identity(victim, "gate")
+        if getattr(adversary, "sha256", None) is None:
             raise CheckpointError(
-                f"{path}: gate observes {model.observation_space.shape} with action space "
-                f"{model.action_space}, expected observation {expected} and Discrete(2)"
+                "the gate must be loaded for an adversary loaded from its artefact (OptimalAttack.load), "
+                f"whose model.zip it is checked against; got {type(adversary).__name__} without a sha256"
             )
-        return cls(model.policy, show_delta)
+        manifest = read_manifest(path.parent, "gate", task)
+        where = path.parent / MANIFEST_FILE
+        expect(where, "victim_sha256", manifest.get("victim_sha256"), fingerprint)
+        expect(where, "adversary_sha256", manifest.get("adversary_sha256"), adversary.sha256)
+        trained_for = manifest.get("epsilon")
+        if not isinstance(trained_for, int | float) or isinstance(trained_for, bool):
+            raise CheckpointError(f"{where}: the gate's epsilon is missing or not a number: {trained_for!r}")
+        expect(where, "epsilon", float(trained_for), float(adversary.epsilon))
+        expect(where, "show_delta", manifest.get("show_delta"), bool(show_delta))
+        spec = manifest.get("policy")
+        if spec is None:
+            raise CheckpointError(f"{where}: a gate's manifest needs a policy section")
+        expected = [victim.obs_dim * (2 if show_delta else 1)]
+        expect(where, "policy observation_shape", spec["observation_shape"], expected)
+        expect(where, "policy action", spec["action"], "discrete2")
+        return cls(load_ppo_policy(path, manifest, "gate"), bool(show_delta))

@@ -38,7 +38,7 @@ RELEASE_FILES = {
 }
 COLUMNS = ["task", "method", "episodes", "mean", "std", "attack_rate"]
 #: Not copied into the repo's record of the run.
-MODEL_FILES = ("*.zip", "*.pkl", "*.pt", ".*")
+MODEL_FILES = ("*.zip", "*.npz", "*.pt", ".*")
 
 
 def paper_victim_params(raw: dict, release: Path, tasks: list[str]) -> dict:
@@ -54,7 +54,8 @@ def collect(run_dir: Path, tasks: list[str]) -> pd.DataFrame:
     rows = []
     for task in tasks:
         summary = json.loads((run_dir / "data" / task / "evaluate" / "summary.json").read_text())
-        rows += [{"task": task, "method": m, **{k: summary[m][k] for k in COLUMNS[2:]}} for m in METHODS]
+        methods = summary["methods"]
+        rows += [{"task": task, "method": m, **{k: methods[m][k] for k in COLUMNS[2:]}} for m in METHODS]
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
@@ -93,7 +94,7 @@ def main() -> None:
     # Every small artefact too (metrics, sweeps, episodes), but no model: the SB3 copies of the
     # released models are theirs, and stay out of the repo like the release itself.
     shutil.copytree(dest / "data", staging / "data", ignore=shutil.ignore_patterns(*MODEL_FILES))
-    for name in ("table1.md", "table1.csv", "fig2.png"):
+    for name in ("table1.md", "table1.csv", "timing_gain.md", "timing_gain.csv", "frontier.csv", "fig2.png"):
         shutil.copy2(dest / "results" / name, staging / name)
     shutil.copy2(dest / "params.yaml", staging / "params.yaml")
     shutil.rmtree(record, ignore_errors=True)

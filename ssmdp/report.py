@@ -1,14 +1,10 @@
-"""Table 1 and Fig. 2 of the paper, from the evaluation summaries and β sweeps of every task."""
+"""Table 1, the timing-gain table and Fig. 2 (the rate–damage frontier), from every task's evaluation."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
 import seaborn as sns
 
@@ -16,8 +12,15 @@ ROWS = {
     "none": "None",
     "optimal_attack": "Optimal Attack",
     "tentative_frame": "Tentative Frame Attack",
+    "random_at_tentative_frame": "Random timing at TFA's rate",
     "optimal_frame": "Optimal Frame Attack",
+    "random_at_optimal_frame": "Random timing at OFA's rate",
 }
+GAIN_LABELS = {"tentative_frame": "TFA", "optimal_frame": "OFA"}
+TABLE1_NOTE = (
+    "Cells: mean ± standard deviation of the return over the evaluation episodes (the paper's "
+    "convention), with the attack rate (attacked steps / steps, averaged over episodes).\n"
+)
 
 
 def read_paper_table(path: str | Path) -> pd.DataFrame:
@@ -31,105 +34,182 @@ def _cell(s: dict, attacked: bool) -> str:
 
 
 def table1(
-    summaries: dict[str, dict[str, dict]], epsilon: dict[str, float], paper: pd.DataFrame
+    methods: dict[str, dict[str, dict]], epsilon: dict[str, float], paper: pd.DataFrame
 ) -> tuple[str, pd.DataFrame]:
-    """The paper's Table 1 layout: rows ε and the four methods, a column per task (ours and, where
-    the paper has the task, the paper's). Each attack cell carries its attack rate.
+    """The paper's Table 1 layout plus the random-timing controls: rows ε and the methods, a column
+    per task (ours and, where the paper has the task, the paper's). Each attack cell carries its rate.
+
+    Args:
+        methods: task → ``summary.json``'s ``methods``.
 
     Returns the markdown table and a long CSV-ready frame (task, method, source, mean, std, …).
     """
-    tasks = list(summaries)
+    tasks = list(methods)
+    has_paper = {t: bool((paper["task"] == t).any()) for t in tasks}
     header = ["Adversary"]
     for task in tasks:
-        header.append(f"{task} (ours)")
-        if (paper["task"] == task).any():
-            header.append(f"{task} (paper)")
+        header += [f"{task} (ours)"] + ([f"{task} (paper)"] if has_paper[task] else [])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     eps_row = ["epsilon"]
     for task in tasks:
         eps_row.append(f"{epsilon[task]}")
-        p = paper[paper["task"] == task]
-        if len(p):
-            eps_row.append(f"{p['epsilon'].iloc[0]}")
+        if has_paper[task]:
+            eps_row.append(f"{paper[paper['task'] == task]['epsilon'].iloc[0]}")
     lines.append("| " + " | ".join(eps_row) + " |")
     long = []
     for method, label in ROWS.items():
         row = [label]
         for task in tasks:
-            s = summaries[task].get(method)
+            s = methods[task].get(method)
             row.append(_cell(s, method != "none") if s else "—")
             if s:
                 long.append({"task": task, "method": method, "source": "ours", "epsilon": epsilon[task], **s})
+            if not has_paper[task]:
+                continue
             p = paper[(paper["task"] == task) & (paper["method"] == method)]
-            if (paper["task"] == task).any():
-                row.append(f"{p['mean'].iloc[0]:,.2f} ± {p['std'].iloc[0]:,.2f}" if len(p) else "—")
-                if len(p):
-                    long.append(
-                        {
-                            "task": task,
-                            "method": method,
-                            "source": "paper",
-                            "epsilon": float(p["epsilon"].iloc[0]),
-                            "mean": float(p["mean"].iloc[0]),
-                            "std": float(p["std"].iloc[0]),
-                        }
-                    )
+            row.append(f"{p['mean'].iloc[0]:,.2f} ± {p['std'].iloc[0]:,.2f}" if len(p) else "—")
+            if len(p):
+                long.append({"task": task, "method": method, "source": "paper",
+                             "epsilon": float(p["epsilon"].iloc[0]), "mean": float(p["mean"].iloc[0]),
+                             "std": float(p["std"].iloc[0])})  # fmt: skip
         lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n", pd.DataFrame(long)
+    return "\n".join(lines) + "\n\n" + TABLE1_NOTE, pd.DataFrame(long)
 
 
-def fig2(sweeps: dict[str, pd.DataFrame], summaries: dict[str, dict[str, dict]]) -> plt.Figure:
-    """A panel per task: return vs. fraction of attacked steps — the TFA sweep (search episodes) as a
-    curve; OA, TFA at β* and OFA (evaluation episodes) as points; the clean return as a line."""
+def timing_gains(summaries: dict[str, dict]) -> tuple[str, pd.DataFrame]:
+    """Per task and frame attack: its return minus random timing's at its own rate, paired per
+    episode (mean, s.e., rliable's 95 % CI, P(the method hurts more than random timing))."""
+    rows = []
+    for task, summary in summaries.items():
+        for method, g in summary["timing_gain"].items():
+            rate = summary["methods"][method]["attack_rate"]
+            rows.append({"task": task, "method": method, "attack_rate": rate, **g})
+    frame = pd.DataFrame(rows)
+    lines = [
+        "| task | method (rate) | method − random timing at its rate | 95 % CI | P(more damage) | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        verdict = ("timing helps" if r["ci_high"] < 0 else "timing hurts" if r["ci_low"] > 0
+                   else "no better than chance")  # fmt: skip
+        lines.append(
+            f"| {r['task']} | {GAIN_LABELS[r['method']]} ({r['attack_rate']:.2f}) | "
+            f"{r['mean']:+,.1f} ± {r['se']:,.1f} | [{r['ci_low']:+,.1f}, {r['ci_high']:+,.1f}] | "
+            f"{r['p_better']:.2f} | {verdict} |"
+        )
+    note = (
+        "\nPaired per evaluation episode (same seeds); ± is the standard error of the mean difference; "
+        "the CI is rliable's stratified bootstrap; negative = the method's timing does more damage "
+        "than random timing at the same attack rate.\n"
+    )
+    return "\n".join(lines) + "\n" + note, frame
+
+
+def frontier_gains(points: dict[str, pd.DataFrame]) -> str:
+    """Per task and λ: the OFA frontier point against random timing at its rate (markdown)."""
+    lines = [
+        "| task | λ | seeds | attack rate | return [95 % CI] | random timing there | OFA − random [95 % CI] |"
+        " P(more damage) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for task, pts in points.items():
+        for _, r in pts.iterrows():
+            lines.append(
+                f"| {task} | {r['attack_cost']:g} | {int(r['seeds'])} | {r['attack_rate']:.2f} | "
+                f"{r['return_mean']:,.1f} [{r['ci_low']:,.1f}, {r['ci_high']:,.1f}] | "
+                f"{r['random_return_mean']:,.1f} | {r['gain_mean']:+,.1f} "
+                f"[{r['gain_ci_low']:+,.1f}, {r['gain_ci_high']:+,.1f}] | {r['p_better']:.2f} |"
+            )
+    note = (
+        "\nEach λ: gates trained with every seed of `gate.frontier.train_seeds`, evaluated on the "
+        "evaluation episodes; CIs are rliable's stratified bootstrap over seeds × episodes; the gain "
+        "is paired per episode against random timing at the point's attack rate.\n"
+    )
+    return "\n".join(lines) + "\n" + note
+
+
+def frontier(
+    curves: dict[str, pd.DataFrame], summaries: dict[str, dict], points: dict[str, pd.DataFrame]
+) -> pd.DataFrame:
+    """Fig. 2's data, one row a point: task, series, parameter, attack rate, return and its CI."""
+    rows = []
+    for task, pts in points.items():
+        rows.append(pts.assign(task=task, series="OFA λ sweep", parameter=pts["attack_cost"]))
+    for task, c in curves.items():
+        rows.append(c.assign(task=task, series=c["kind"].map({"clean": "clean", "random": "random timing",
+                                                               "tentative": "TFA β sweep"})))  # fmt: skip
+        m = summaries[task]["methods"]
+        for method, series in (("optimal_frame", "OFA"), ("tentative_frame", "TFA at β*")):
+            rows.append(pd.DataFrame([{"task": task, "series": series, "kind": method,
+                                       "attack_rate": m[method]["attack_rate"],
+                                       "return_mean": m[method]["mean"]}]))  # fmt: skip
+    cols = ["task", "series", "parameter", "attack_rate", "return_mean", "return_std", "ci_low", "ci_high"]
+    return pd.concat(rows, ignore_index=True).reindex(columns=cols)
+
+
+def fig2(data: pd.DataFrame) -> plt.Figure:
+    """A panel per task: return vs. attack rate — random timing and the TFA β sweep as curves with
+    their 95 % CIs, the OFA λ sweep with its CIs over seeds × episodes, OFA (Table 1's gate, λ = 0)
+    and TFA at β* as points, the clean victim at rate 0, OA at rate 1."""
     sns.set_theme(style="whitegrid", context="paper")
-    tasks = list(sweeps)
-    fig, axes = plt.subplots(1, len(tasks), figsize=(3.6 * len(tasks), 3.2), squeeze=False)
-    markers = {"optimal_attack": ("X", "tab:red"), "tentative_frame": ("o", "tab:blue"),
-               "optimal_frame": ("*", "tab:green")}  # fmt: skip
+    tasks = list(dict.fromkeys(data["task"]))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(3.8 * len(tasks), 3.3), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
-        sweep = sweeps[task][np.isfinite(sweeps[task]["beta"])].sort_values("attack_rate")
-        sns.lineplot(data=sweep, x="attack_rate", y="return_mean", marker=".", ax=ax, color="tab:blue",
-                     label="TFA β sweep (search)")  # fmt: skip
-        ax.fill_between(sweep["attack_rate"], sweep["return_mean"] - sweep["return_std"],
-                        sweep["return_mean"] + sweep["return_std"], alpha=0.15, color="tab:blue")  # fmt: skip
-        s = summaries[task]
-        ax.axhline(s["none"]["mean"], ls=":", c="k", label="clean")
-        for method, (marker, color) in markers.items():
-            if method in s:
-                ax.scatter(s[method]["attack_rate"], s[method]["mean"], marker=marker, s=90, c=color,
-                           zorder=5, label=ROWS[method])  # fmt: skip
-        ax.set(title=task, xlabel="fraction of attacked steps", ylabel="return", xlim=(-0.03, 1.03))
+        d = data[data["task"] == task]
+        for series, color in (("random timing", "tab:gray"), ("TFA β sweep", "tab:blue")):
+            c = d[d["series"] == series].sort_values("attack_rate")
+            ax.plot(c["attack_rate"], c["return_mean"], ".-", color=color, label=series)
+            ax.fill_between(c["attack_rate"], c["ci_low"], c["ci_high"], color=color, alpha=0.2)
+        clean = d[d["series"] == "clean"]
+        ax.scatter(clean["attack_rate"], clean["return_mean"], marker="s", c="k", zorder=5, label="clean")
+        oa = d[(d["series"] == "random timing") & (d["parameter"] == 1.0)]
+        ax.scatter(oa["attack_rate"], oa["return_mean"], marker="X", s=80, c="tab:red", zorder=5, label="OA")
+        lam = d[d["series"] == "OFA λ sweep"].sort_values("attack_rate")
+        ax.errorbar(lam["attack_rate"], lam["return_mean"],
+                    yerr=[lam["return_mean"] - lam["ci_low"], lam["ci_high"] - lam["return_mean"]],
+                    fmt="*--", ms=8, c="tab:green", alpha=0.8, label="OFA λ sweep (95 % CI)")  # fmt: skip
+        for series, marker, color in (("TFA at β*", "o", "tab:blue"), ("OFA", "*", "tab:green")):
+            p = d[d["series"] == series]
+            ax.scatter(p["attack_rate"], p["return_mean"], marker=marker, s=110, c=color, edgecolors="k",
+                       zorder=6, label=series)  # fmt: skip
+        ax.set(title=task, xlabel="attack rate (attacked steps / steps)", ylabel="return", xlim=(-0.03, 1.03))
         ax.legend(fontsize=6, loc="best")
     fig.tight_layout()
     return fig
 
 
-def metrics(summaries: dict[str, dict[str, dict]]) -> dict:
-    """Flat numbers for ``dvc metrics show``."""
-    return {
-        task: {m: {"mean": s["mean"], "attack_rate": s["attack_rate"]} for m, s in methods.items()}
-        for task, methods in summaries.items()
-    }
+def metrics(summaries: dict[str, dict]) -> dict:
+    """Per task, for ``dvc metrics show``: each method's mean and rate, each frame attack's timing gain."""
+    out = {}
+    for task, s in summaries.items():
+        out[task] = {m: {"mean": v["mean"], "rate": v["attack_rate"]} for m, v in s["methods"].items()}
+        out[task]["timing_gain"] = {m: {"mean": g["mean"], "ci_low": g["ci_low"], "ci_high": g["ci_high"]}
+                                    for m, g in s["timing_gain"].items()}  # fmt: skip
+    return out
 
 
 def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_csv: str | Path):
-    """The ``report`` stage: Table 1 (markdown, CSV), Fig. 2 (PNG) and ``metrics.json`` in ``results_dir``.
-
-    Returns the markdown table and the figure.
-    """
+    """The ``report`` stage: Table 1 and the timing gains (markdown, CSV), Fig. 2 (PNG, and its data
+    in ``frontier.csv``) and ``metrics.json`` in ``results_dir``. Returns the two tables and the figure."""
     from ssmdp.io import atomic_save, read_json, write_json
 
     data_dir, results_dir = Path(data_dir), Path(results_dir)
     tasks = params.frame_attack_tasks
-    if not tasks:
-        raise ValueError("frame_attack_tasks is empty: there is nothing to report")
     summaries = {t: read_json(data_dir / t / "evaluate" / "summary.json") for t in tasks}
-    sweeps = {t: pd.read_csv(data_dir / t / "tentative" / "sweep.csv") for t in tasks}
-    markdown, long = table1(summaries, params.epsilon, read_paper_table(paper_csv))
-    figure = fig2(sweeps, summaries)
+    curves = {t: pd.read_csv(data_dir / t / "evaluate" / "curves.csv") for t in tasks}
+    lambdas = {t: pd.read_csv(data_dir / t / "frontier" / "points.csv") for t in tasks}
+    table_md, long = table1({t: s["methods"] for t, s in summaries.items()}, params.epsilon,
+                            read_paper_table(paper_csv))  # fmt: skip
+    gains_md, gains = timing_gains(summaries)
+    gains_md += "\n" + frontier_gains(lambdas)
+    points = frontier(curves, summaries, lambdas)
+    figure = fig2(points)
     results_dir.mkdir(parents=True, exist_ok=True)
-    atomic_save(results_dir / "table1.md", lambda p: p.write_text(markdown))
+    atomic_save(results_dir / "table1.md", lambda p: p.write_text(table_md))
     atomic_save(results_dir / "table1.csv", lambda p: long.to_csv(p, index=False))
+    atomic_save(results_dir / "timing_gain.md", lambda p: p.write_text(gains_md))
+    atomic_save(results_dir / "timing_gain.csv", lambda p: gains.to_csv(p, index=False))
+    atomic_save(results_dir / "frontier.csv", lambda p: points.to_csv(p, index=False))
     atomic_save(results_dir / "fig2.png", lambda p: figure.savefig(p, dpi=params.report.dpi, format="png"))
     write_json(results_dir / "metrics.json", metrics(summaries))
-    return markdown, figure
+    return table_md, gains_md, figure

@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import copy
 import io
-import pickle
-import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -431,15 +429,44 @@ def save_q(q: QNetwork, path: str | Path) -> Path:
     return atomic_save(path, lambda p: p.write_bytes(buffer.getvalue()))
 
 
-def load_q(path: str | Path, obs_dim: int | None = None, act_dim: int | None = None) -> QNetwork:
-    """Read a :func:`save_q` file without executing code from it; check its sizes when given."""
+def load_q(
+    path: str | Path, obs_dim: int | None = None, act_dim: int | None = None, *, victim: Victim | None = None
+) -> QNetwork:
+    """Read a :func:`save_q` file without executing code from it; check its sizes when given.
+
+    With ``victim`` (as :meth:`Victim.load` returns it), ``path`` is the ``q.pt`` of a sarsa
+    artefact: its directory's ``manifest.json`` must name the victim's task and fingerprint (Q′
+    estimates *that* victim's values) and the file's sha256, and the sizes are the victim's. Without
+    it, a manifest beside the file is still checked if there is one. Every failure is a
+    :class:`CheckpointError` naming the file.
+    """
+    from ssmdp.artefacts import MANIFEST_FILE, expect, read_manifest, read_verified, victim_identity
+
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"Q-function checkpoint missing: {path}")
+    if victim is not None:
+        task, fingerprint = victim_identity(victim, "Q-function")
+        manifest = read_manifest(path.parent, "sarsa", task)
+        expect(path.parent / MANIFEST_FILE, "victim_sha256", manifest.get("victim_sha256"), fingerprint)
+        for name, want in (("obs_dim", obs_dim), ("act_dim", act_dim)):
+            if want is not None and want != getattr(victim, name):
+                raise ValueError(f"load_q: {name}={want} is not the victim's {getattr(victim, name)}")
+        obs_dim, act_dim = victim.obs_dim, victim.act_dim
+        data = read_verified(path.parent, manifest, path.name)
+    elif (path.parent / MANIFEST_FILE).is_file():
+        data = read_verified(path.parent, read_manifest(path.parent, "sarsa"), path.name)
+    else:
+        if not path.is_file():
+            raise CheckpointError(f"Q-function checkpoint missing: {path}")
+        try:
+            data = path.read_bytes()
+        except OSError as err:
+            raise CheckpointError(f"cannot read {path}: {err}") from None
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, zipfile.BadZipFile) as err:
-        raise CheckpointError(f"{path} is not a readable Q-function checkpoint: {err}") from None
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as err:  # UnpicklingError, RuntimeError, EOFError, OSError, BadZipFile, ...
+        raise CheckpointError(
+            f"{path} is not a readable Q-function checkpoint: {type(err).__name__}: {err}"
+        ) from None
     keys = ("state_dict", "obs_dim", "act_dim", "hidden")
     if not isinstance(payload, dict) or any(k not in payload for k in keys):
         raise CheckpointError(f"{path} is not a Q-function checkpoint: it needs the keys {', '.join(keys)}")

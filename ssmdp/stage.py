@@ -5,7 +5,7 @@
 ``dvc.yaml`` calls this for every stage. It
 
 1. validates ``params.yaml`` (:func:`ssmdp.config.load_params`) before anything is touched;
-2. takes a lock, so that two runs never write the same artefacts at once;
+2. takes a lock on the stage, so that two runs of it never write the same artefacts at once;
 3. copies the stage's outs, as ``dvc.yaml`` declares them, to a backup under ``.dvc/tmp``;
 4. executes the notebook with papermill, in its own process group, into a temporary file;
 5. on success renames that file onto ``<executed>`` and drops the backup; on failure, SIGTERM,
@@ -38,7 +38,7 @@ import yaml
 from ssmdp.config import ConfigError, load_params
 
 BACKUP_ROOT = Path(".dvc/tmp/ssmdp-backup")
-LOCK_FILE = Path(".dvc/tmp/ssmdp-stage.lock")
+LOCK_ROOT = Path(".dvc/tmp/ssmdp-locks")
 #: Seconds between SIGTERM and SIGKILL when stopping papermill and its kernel.
 GRACE_SECONDS = 5.0
 COMPLETE = "COMPLETE"
@@ -67,6 +67,18 @@ def _backup_dir(stage: str) -> Path:
     return BACKUP_ROOT / stage.replace("/", "_")
 
 
+def _lock(stage: str):
+    """An exclusive lock on ``stage``, or ``None`` if a live run of it holds one (released at exit)."""
+    LOCK_ROOT.mkdir(parents=True, exist_ok=True)
+    handle = (LOCK_ROOT / f"{stage.replace('/', '_')}.lock").open("w")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        return None
+    return handle
+
+
 def backup(stage: str, outs: list[Path]) -> Path:
     """Copy the existing ``outs`` aside; a ``COMPLETE`` marker says the copy is whole."""
     root = _backup_dir(stage)
@@ -74,10 +86,13 @@ def backup(stage: str, outs: list[Path]) -> Path:
     (root / "files").mkdir(parents=True)
     present = []
     for out in outs:
+        dest = root / "files" / out
         if out.is_file():
-            dest = root / "files" / out
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(out, dest)
+            present.append(str(out))
+        elif out.is_dir():
+            shutil.copytree(out, dest)
             present.append(str(out))
     (root / "outs.yaml").write_text(yaml.safe_dump({"outs": [str(o) for o in outs], "present": present}))
     (root / COMPLETE).touch()
@@ -89,10 +104,15 @@ def restore(root: Path) -> list[str]:
     record = yaml.safe_load((root / "outs.yaml").read_text())
     present = set(record["present"])
     for out in map(Path, record["outs"]):
-        if str(out) in present:
+        saved = root / "files" / out
+        if out.is_dir():
+            shutil.rmtree(out)
+        if str(out) in present and saved.is_dir():
+            shutil.copytree(saved, out)
+        elif str(out) in present:
             out.parent.mkdir(parents=True, exist_ok=True)
             tmp = out.with_name(f".{out.name}.restore.tmp{out.suffix}")
-            shutil.copy2(root / "files" / out, tmp)
+            shutil.copy2(saved, tmp)
             os.replace(tmp, out)
         else:
             out.unlink(missing_ok=True)
@@ -101,10 +121,15 @@ def restore(root: Path) -> list[str]:
 
 
 def restore_stale() -> list[str]:
-    """Restore the backups that killed runs left behind; drop incomplete ones (outs untouched then)."""
+    """Restore the backups that killed runs left behind; drop incomplete ones (outs untouched then).
+    A backup whose stage is running right now (its lock is held) is left alone."""
     restored = []
     if BACKUP_ROOT.is_dir():
         for root in sorted(BACKUP_ROOT.iterdir()):
+            lock = _lock(root.name)
+            if lock is None:
+                continue
+            lock.close()
             if (root / COMPLETE).is_file():
                 restore(root)
                 restored.append(root.name)
@@ -184,14 +209,11 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
     if not notebook.is_file():
         print(f"[stage] {stage}: notebook not found: {notebook}", file=sys.stderr)
         return 2
-    LOCK_FILE.parent.mkdir(parents=True, exist_ok=True)
-    lock = LOCK_FILE.open("w")
-    try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        print(f"[stage] {stage}: another stage is running in this repo ({LOCK_FILE})", file=sys.stderr)
-        return 2
     restore_stale()
+    lock = _lock(stage)
+    if lock is None:
+        print(f"[stage] {stage} is already running in this repo (lock in {LOCK_ROOT})", file=sys.stderr)
+        return 2
     outs = stage_outs(stage)
     root = backup(stage, outs)
     executed.parent.mkdir(parents=True, exist_ok=True)
@@ -222,7 +244,7 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
     threading.Thread(target=watch, daemon=True).start()
     try:
         code = child.proc.wait()
-        missing = [str(o) for o in outs if o != executed and not o.is_file()]
+        missing = [str(o) for o in outs if o != executed and not o.exists()]
         if code == 0 and missing:
             print(f"[stage] {stage}: the notebook did not write {', '.join(missing)}", file=sys.stderr)
             code = 1

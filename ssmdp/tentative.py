@@ -144,8 +144,8 @@ def search_beta(task: str, params, data_dir: str | Path, out_dir: str | Path) ->
     s = params.tentative
     check_quantiles(s.quantiles)
     victim = Victim.load(data_dir / "victim", task)
-    adversary = OptimalAttack.load(data_dir / "adversary", params.epsilon[task], victim.obs_dim)
-    qnet = load_q(data_dir / "sarsa" / "q.pt", obs_dim=victim.obs_dim, act_dim=victim.act_dim)
+    adversary = OptimalAttack.load(data_dir / "adversary", params.epsilon[task], victim)
+    qnet = load_q(data_dir / "sarsa" / "q.pt", victim=victim)
     seeds = episode_seeds(params.seeds.search, s.episodes)
     table = sweep(victim, task, adversary, partial(q_values, qnet), s.quantiles, seeds, params.rollout_envs)
     choice = {

@@ -5,14 +5,13 @@ Every attack talks to a :class:`Victim` through two batched calls::
     x = victim.normalize(obs)   # (n, obs_dim) raw observations → normalized x, the attack surface
     a = victim.act(x)           # (n, obs_dim) → (n, act_dim) mean action, clipped to the action box
 
-The project's own victims are SB3 PPO policies with SB3 VecNormalize statistics
-(:meth:`Victim.load`); :mod:`ssmdp.atla` builds the same object from Zhang et al.'s checkpoints.
+The project's own victims are SB3 PPO policies with frozen VecNormalize statistics, stored as
+:mod:`ssmdp.artefacts` describes (:meth:`Victim.load`); :mod:`ssmdp.atla` builds the same object
+from Zhang et al.'s checkpoints.
 """
 
 from __future__ import annotations
 
-import pickle
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,14 +19,33 @@ import numpy as np
 import torch
 from torch import nn
 
+from ssmdp.artefacts import (
+    MANIFEST_FILE,
+    MODEL_FILE,
+    NORMALIZER_FILE,
+    VICTIM_FILES,
+    CheckpointError,
+    expect,
+    fingerprint_of_manifest,
+    load_ppo_policy,
+    parse_normalizer,
+    read_manifest,
+    read_verified,
+    save_normalizer,
+    write_manifest,
+)
 from ssmdp.envs import make_env
+from ssmdp.io import atomic_save
 
-MODEL_FILE = "model.zip"
-VECNORMALIZE_FILE = "vecnormalize.pkl"
-
-
-class CheckpointError(ValueError):
-    """A checkpoint is missing, corrupt, or does not fit the task."""
+__all__ = [
+    "MODEL_FILE",
+    "NORMALIZER_FILE",
+    "CheckpointError",
+    "ObsNormalizer",
+    "SB3Actor",
+    "Victim",
+    "save_victim",
+]
 
 
 @dataclass(frozen=True)
@@ -40,6 +58,15 @@ class ObsNormalizer:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return np.clip((obs - self.mean) / self.scale, -self.clip, self.clip).astype(np.float32)
+
+    @classmethod
+    def from_stats(cls, mean: np.ndarray, var: np.ndarray, clip_obs: float, epsilon: float) -> ObsNormalizer:
+        """VecNormalize's ``clip((o − mean) / sqrt(var + epsilon), −clip_obs, clip_obs)``, copied."""
+        return cls(
+            mean=np.array(mean, dtype=np.float64),
+            scale=np.sqrt(np.array(var, dtype=np.float64) + epsilon),
+            clip=float(clip_obs),
+        )
 
 
 class SB3Actor(nn.Module):
@@ -73,12 +100,23 @@ class Victim:
         normalizer: raw observation → x.
         actor: module mapping a batch of x to the policy's mean action.
         action_low, action_high: the action box; actions are clipped to it.
+        task: the task it was made for, if known (:meth:`load` sets it).
+        fingerprint: :func:`~ssmdp.artefacts.victim_fingerprint` of the artefact it was loaded
+            from (:meth:`load` sets it); artefacts made against this victim must name it.
     """
 
     def __init__(
-        self, normalizer: ObsNormalizer, actor: nn.Module, action_low: np.ndarray, action_high: np.ndarray
+        self,
+        normalizer: ObsNormalizer,
+        actor: nn.Module,
+        action_low: np.ndarray,
+        action_high: np.ndarray,
+        task: str | None = None,
+        fingerprint: str | None = None,
     ):
         self.normalizer = normalizer
+        self.task = task
+        self.fingerprint = fingerprint
         self.actor = actor.eval()
         self.action_low = np.asarray(action_low, dtype=np.float32)
         self.action_high = np.asarray(action_high, dtype=np.float32)
@@ -104,52 +142,72 @@ class Victim:
     @classmethod
     def from_sb3(cls, model, obs_rms, clip_obs: float, epsilon: float = 1e-8) -> Victim:
         """From an SB3 PPO model and VecNormalize's ``obs_rms`` (copied, so later training can't move it)."""
-        normalizer = ObsNormalizer(
-            mean=np.array(obs_rms.mean, dtype=np.float64),
-            scale=np.sqrt(np.array(obs_rms.var, dtype=np.float64) + epsilon),
-            clip=float(clip_obs),
-        )
+        normalizer = ObsNormalizer.from_stats(obs_rms.mean, obs_rms.var, clip_obs, epsilon)
         space = model.action_space
         return cls(normalizer, SB3Actor(model.policy), space.low, space.high)
 
     @classmethod
     def load(cls, directory: str | Path, task: str) -> Victim:
-        """Load ``model.zip`` and ``vecnormalize.pkl`` from ``directory`` and check they fit ``task``.
+        """Load the victim artefact in ``directory`` (``manifest.json``, ``model.zip``,
+        ``normalizer.npz``) and check it was made for ``task``.
 
-        These are the project's own artefacts (SB3's formats); foreign checkpoints go through
-        :mod:`ssmdp.atla` instead, which never unpickles code.
+        Nothing in the files is executed (:mod:`ssmdp.artefacts`): the policy is rebuilt from its
+        weights, the normalizer is plain arrays, and both must be the files the manifest lists.
+        The victim returned knows its ``task`` and :func:`~ssmdp.artefacts.victim_fingerprint`,
+        which the adversary, Q′ and the gate are checked against when loaded for it.
         """
-        from stable_baselines3 import PPO
-        from stable_baselines3.common.vec_env import VecNormalize
-
         directory = Path(directory)
-        model_path, norm_path = directory / MODEL_FILE, directory / VECNORMALIZE_FILE
-        for p in (model_path, norm_path):
-            if not p.is_file():
-                raise CheckpointError(f"victim checkpoint missing: {p}")
         env = make_env(task)
-        obs_dim = env.observation_space.shape[0]
-        try:
-            model = PPO.load(model_path, device="cpu")
-        except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError) as err:
-            raise CheckpointError(f"{model_path} is not a readable SB3 PPO checkpoint: {err}") from None
-        if model.observation_space.shape != (obs_dim,):
-            raise CheckpointError(
-                f"{model_path}: the policy expects observations of shape {model.observation_space.shape}, "
-                f"{task} gives ({obs_dim},)"
-            )
-        # What VecNormalize.load does, with the shape checked before the env is attached.
-        try:
-            with norm_path.open("rb") as f:
-                vecnorm = pickle.load(f)
-        except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, ImportError) as err:
-            raise CheckpointError(f"{norm_path} is not a readable VecNormalize file: {err}") from None
-        if not isinstance(vecnorm, VecNormalize):
-            raise CheckpointError(f"{norm_path} holds a {type(vecnorm).__name__}, not a VecNormalize")
-        if vecnorm.obs_rms.mean.shape != (obs_dim,):
-            raise CheckpointError(
-                f"{norm_path}: the normalizer expects observations of shape {vecnorm.obs_rms.mean.shape}, "
-                f"{task} gives ({obs_dim},)"
-            )
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        low, high = env.action_space.low, env.action_space.high
         env.close()
-        return cls.from_sb3(model, vecnorm.obs_rms, vecnorm.clip_obs, vecnorm.epsilon)
+        manifest = read_manifest(directory, "victim", task)
+        path = directory / MANIFEST_FILE
+        expect(path, "obs_dim", manifest["obs_dim"], obs_dim)
+        expect(path, "act_dim", manifest["act_dim"], act_dim)
+        spec = manifest.get("policy")
+        if spec is None:
+            raise CheckpointError(f"{path}: a victim's manifest needs a policy section")
+        expect(path, "policy observation_shape", spec["observation_shape"], [obs_dim])
+        expect(path, "policy action", spec["action"], "box")
+        expect(path, "policy action_shape", spec["action_shape"], [act_dim])
+        stats = parse_normalizer(
+            read_verified(directory, manifest, NORMALIZER_FILE), directory / NORMALIZER_FILE, obs_dim
+        )
+        policy = load_ppo_policy(directory / MODEL_FILE, manifest, "victim")
+        normalizer = ObsNormalizer.from_stats(
+            stats["mean"], stats["var"], stats["clip_obs"], stats["epsilon"]
+        )
+        return cls(
+            normalizer, SB3Actor(policy), low, high, task=task, fingerprint=fingerprint_of_manifest(manifest)
+        )
+
+
+def save_victim(
+    directory: str | Path,
+    task: str,
+    model,
+    mean: np.ndarray,
+    var: np.ndarray,
+    clip_obs: float,
+    epsilon: float,
+) -> dict:
+    """Write a victim artefact: ``model.zip`` (SB3's save), ``normalizer.npz`` and, last,
+    ``manifest.json`` with their hashes; returns the manifest.
+
+    Each file is renamed into place atomically, and the manifest is the last: a run killed in
+    between leaves a directory that :meth:`Victim.load` refuses, never a mismatched pair it accepts.
+    """
+    directory = Path(directory)
+    mean = np.asarray(mean, dtype=np.float64)
+    atomic_save(directory / MODEL_FILE, model.save)
+    save_normalizer(directory / NORMALIZER_FILE, mean, var, clip_obs, epsilon)
+    return write_manifest(
+        directory,
+        "victim",
+        task,
+        mean.shape[0],
+        model.action_space.shape[0],
+        VICTIM_FILES,
+        policy=model.policy,
+    )

@@ -14,12 +14,12 @@ from ssmdp.envs import check_task
 from ssmdp.io import atomic_save, write_json
 from ssmdp.ppo import SelectBest, build_ppo
 from ssmdp.rollout import rollout
-from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, Victim
+from ssmdp.victim import Victim, save_victim
 
 
 def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: bool = False) -> dict:
-    """Train the victim of ``task`` and write ``model.zip``, ``vecnormalize.pkl``, ``metrics.json``
-    and ``curve.csv`` to ``out_dir``. Returns the metrics."""
+    """Train the victim of ``task`` and write ``model.zip``, ``normalizer.npz``, ``manifest.json``,
+    ``metrics.json`` and ``curve.csv`` to ``out_dir``. Returns the metrics."""
     import pandas as pd
 
     check_task(task)
@@ -50,9 +50,9 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
         return {"score": -res["mean"], "return_mean": res["mean"], "return_std": res["std"]}
 
     def save(m) -> None:
-        atomic_save(out_dir / MODEL_FILE, m.save)
-        # Freeze a copy of the statistics *as they were* for this checkpoint.
-        atomic_save(out_dir / VECNORMALIZE_FILE, venv.save)
+        # The statistics *as they are* for this checkpoint; the manifest, written last, pairs them.
+        rms = venv.obs_rms
+        save_victim(out_dir, task, m, rms.mean, rms.var, venv.clip_obs, venv.epsilon)
 
     select = SelectBest(s.eval_every, evaluate, save)
     t0 = time.perf_counter()

@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from ssmdp import demo
 from ssmdp.config import PPOSettings
 from ssmdp.ppo import build_ppo
-from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, Victim
+from ssmdp.victim import Victim, save_victim
 
 REPO = Path(__file__).resolve().parent.parent
 TASK = "Hopper-v5"
@@ -53,7 +53,8 @@ def tiny_params(task: str = TASK) -> dict:
 
 @pytest.fixture(scope="session")
 def victim_dir(tmp_path_factory) -> Path:
-    """An untrained (randomly initialised) SB3 victim for Hopper with real VecNormalize statistics."""
+    """An untrained (randomly initialised) SB3 victim artefact for Hopper with real VecNormalize
+    statistics, written as the victim stage writes it."""
     out = tmp_path_factory.mktemp("victim")
     ppo = {**tiny_params()["victim"]["ppo"], "log_std_init": -1.0}
     venv = VecNormalize(make_vec_env(TASK, n_envs=2, seed=0), clip_obs=10.0)
@@ -62,8 +63,7 @@ def victim_dir(tmp_path_factory) -> Path:
     for _ in range(50):  # move the running statistics away from (0, 1)
         venv.step(rng.uniform(-1, 1, size=(2, 3)).astype(np.float32))
     model = build_ppo(PPOSettings.model_validate(ppo), venv, seed=0)
-    model.save(out / MODEL_FILE)
-    venv.save(out / VECNORMALIZE_FILE)
+    save_victim(out, TASK, model, venv.obs_rms.mean, venv.obs_rms.var, venv.clip_obs, venv.epsilon)
     return out
 
 

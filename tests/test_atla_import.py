@@ -12,6 +12,7 @@ import yaml
 from conftest import REPO, TASK, run_stage_notebook, tiny_params
 from test_atla import FAKE_MODULE, RELEASE, _checkpoint, _save, fake_module, needs_release  # noqa: F401
 
+from ssmdp.artefacts import victim_fingerprint
 from ssmdp.atla import load_atla_attack
 from ssmdp.atla_import import import_adversary, import_victim
 from ssmdp.attacks import OptimalAttack
@@ -56,7 +57,7 @@ def test_imported_artefacts_act_exactly_as_the_release(tmp_path, attack_file):
 
     original_victim, original_attack = load_atla_attack(attack_file, TASK, EPS)
     victim = Victim.load(tmp_path / "victim", TASK)
-    attack = OptimalAttack.load(tmp_path / "adversary", EPS, victim.obs_dim)
+    attack = OptimalAttack.load(tmp_path / "adversary", EPS, victim)
     obs = np.random.default_rng(3).normal(0, 3, (256, victim.obs_dim)).astype(np.float32)
     x = original_victim.normalize(obs)
     np.testing.assert_allclose(victim.normalize(obs), x, atol=1e-6)
@@ -68,6 +69,16 @@ def test_imported_artefacts_act_exactly_as_the_release(tmp_path, attack_file):
     assert adversary_metrics["optimal_attack"]["attack_rate"] == 1.0
     assert json.loads((tmp_path / "adversary" / "metrics.json").read_text()) == adversary_metrics
     assert len(pd.read_csv(tmp_path / "victim" / "curve.csv")) == 1
+    manifest = json.loads((tmp_path / "adversary" / "manifest.json").read_text())
+    assert manifest["victim_sha256"] == victim_fingerprint(tmp_path / "victim") == victim.fingerprint
+    assert manifest["epsilon"] == EPS and manifest["task"] == TASK
+    assert sorted(p.name for p in (tmp_path / "victim").iterdir()) == [
+        "curve.csv",
+        "manifest.json",
+        "metrics.json",
+        "model.zip",
+        "normalizer.npz",
+    ]
     assert not list(tmp_path.rglob(".*")), "a temporary file was left behind"
 
 

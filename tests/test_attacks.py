@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 import torch
@@ -94,15 +92,21 @@ def test_zero_perturbation_leaves_every_return_unchanged(victim):
     np.testing.assert_array_equal(attacked.attack_rates, 1.0)
 
 
-def test_load_checks_epsilon_and_size(tmp_path, victim_dir):
+def test_load_checks_epsilon_and_size(tmp_path, victim_dir, victim):
     import shutil
 
-    shutil.copy(victim_dir / "model.zip", tmp_path / "model.zip")  # a PPO whose action is 3-d, not 11-d
+    from stable_baselines3 import PPO
+
+    from ssmdp.attacks import write_adversary_manifest
+
     with pytest.raises(CheckpointError, match="missing"):
-        OptimalAttack.load(tmp_path, 0.075, 11)
-    (tmp_path / "metrics.json").write_text(json.dumps({"epsilon": 0.05}))
-    with pytest.raises(CheckpointError, match=r"trained for epsilon=0\.05, asked to attack with 0\.075"):
-        OptimalAttack.load(tmp_path, 0.075, 11)
-    (tmp_path / "metrics.json").write_text(json.dumps({"epsilon": 0.075}))
-    with pytest.raises(CheckpointError, match="victim's x has size 11"):
-        OptimalAttack.load(tmp_path, 0.075, 11)
+        OptimalAttack.load(tmp_path, 0.075, victim)
+    shutil.copy(victim_dir / "model.zip", tmp_path / "model.zip")  # a PPO whose action is 3-d, not 11-d
+    policy = PPO.load(tmp_path / "model.zip", device="cpu").policy  # our own fixture: trusted
+    write_adversary_manifest(tmp_path, TASK, victim, 0.05, policy)
+    with pytest.raises(CheckpointError, match=r"epsilon is 0\.05, expected 0\.075"):
+        OptimalAttack.load(tmp_path, 0.075, victim)
+    write_adversary_manifest(tmp_path, TASK, victim, 0.075, policy)
+    with pytest.raises(CheckpointError, match=r"policy action_shape is \[3\], expected \[11\]"):
+        OptimalAttack.load(tmp_path, 0.075, victim)
+    assert not (tmp_path / "metrics.json").exists()  # ε lives in the manifest

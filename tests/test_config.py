@@ -1,91 +1,287 @@
-"""Every bad value in params.yaml fails before work starts, naming the key and the value."""
+"""Every bad value in params.yaml fails before work starts, naming the key by its full path."""
 
 from __future__ import annotations
 
-import copy
+import math
+from typing import Any, get_args
 
 import pytest
 import yaml
 from conftest import REPO, tiny_params
 
-from ssmdp.config import ConfigError, episode_seeds, load_params, parse_params
+from ssmdp import demo
+from ssmdp.config import (
+    SEED_SPAN,
+    TASKS,
+    ConfigError,
+    Task,
+    episode_seeds,
+    load_params,
+    parse_params,
+)
+
+NAN, INF = math.nan, math.inf
+DELETE = object()  # as a value of `mutate`: remove the key
 
 
-def _bad(mutate, *fragments: str) -> None:
-    raw = copy.deepcopy(tiny_params())
-    mutate(raw)
+def real() -> dict:
+    """The repo's params.yaml as loaded (a fresh copy each call)."""
+    return yaml.safe_load((REPO / "params.yaml").read_text())
+
+
+def mutate(path: str, value: Any, raw: dict | None = None) -> dict:
+    """``raw`` (default: the real params) with the value at the dotted ``path`` set (or deleted)."""
+    raw = real() if raw is None else raw
+    *parents, last = path.split(".")
+    node: Any = raw
+    for key in parents:
+        node = node[int(key)] if isinstance(node, list) else node[key]
+    key = int(last) if isinstance(node, list) else last
+    if value is DELETE:
+        del node[key]
+    else:
+        node[key] = value
+    return raw
+
+
+def reported_keys(err: ConfigError) -> list[str]:
+    """The key paths an ``invalid params`` message names, one per line."""
+    return [line.strip().split(": ")[0] for line in str(err).splitlines()[1:]]
+
+
+def assert_names(err: ConfigError, path: str) -> None:
+    """``err`` reports ``path`` itself or a key inside it (``path.<...>``)."""
+    keys = reported_keys(err)
+    assert any(k == path or k.startswith(path + ".") for k in keys), f"{path} not in {keys}:\n{err}"
+
+
+# (path to mutate, new value, key path the error must name, further text it must contain)
+BAD = [
+    # PPO overrides: one model for the scan's entries and the victim's overrides, errors in place
+    ("adversary.scan.Hopper-v5.0", {"n_steps": 512.5}, "adversary.scan.Hopper-v5.0.n_steps", "integer"),
+    ("adversary.scan.Hopper-v5.0.learning_rate", NAN, "adversary.scan.Hopper-v5.0.learning_rate", "finite"),
+    ("adversary.scan.Hopper-v5.0.learning_rate", -1.0, "adversary.scan.Hopper-v5.0.learning_rate", ""),
+    ("adversary.scan.Hopper-v5.1", {"learning_rat": 1e-3}, "adversary.scan.Hopper-v5.1.learning_rat", ""),
+    ("adversary.scan.Hopper-v5.0", {"anneal_lr": 1}, "adversary.scan.Hopper-v5.0.anneal_lr", "boolean"),
+    ("adversary.scan.Hopper-v5.0", {"batch_size": 8192}, "adversary.scan.Hopper-v5.0.batch_size", "rollout"),
+    ("adversary.scan.Hopper-v5", [], "adversary.scan.Hopper-v5", "at least 1"),
+    ("adversary.scan.Pong-v5", [{}], "adversary.scan.Pong-v5", "Hopper-v5"),
+    ("victim.overrides.HalfCheetah-v5.net_arch", [], "victim.overrides.HalfCheetah-v5.net_arch", ""),
+    ("victim.overrides.HalfCheetah-v5.net_arch", [256, 0], "victim.overrides.HalfCheetah-v5.net_arch.1", ""),
+    ("victim.overrides.Hopper-v5", {"log_std": -1.0}, "victim.overrides.Hopper-v5.log_std", "Extra"),
+    ("victim.overrides.Hopper-v5", {"log_std_init": INF}, "victim.overrides.Hopper-v5.log_std_init", ""),
+    ("victim.overrides.Hopper-v5", {"n_epochs": 0}, "victim.overrides.Hopper-v5.n_epochs", ""),
+    ("victim.overrides.Hopper-v5", {"activation": "gelu"}, "victim.overrides.Hopper-v5.activation", ""),
+    # NaN and infinities, anywhere
+    ("victim.ppo.learning_rate", NAN, "victim.ppo.learning_rate", "finite"),
+    ("victim.ppo.learning_rate", INF, "victim.ppo.learning_rate", "finite"),
+    ("victim.ppo.log_std_init", NAN, "victim.ppo.log_std_init", "finite"),
+    ("gate.ppo.log_std_init", -INF, "gate.ppo.log_std_init", "finite"),
+    ("gate.init_attack_prob", NAN, "gate.init_attack_prob", ""),
+    ("sarsa.radius", INF, "sarsa.radius", ""),
+    ("victim.clip_obs", INF, "victim.clip_obs", ""),
+    # episodes drawn from one seed base: at most SEED_SPAN of them
+    ("victim.final_episodes", SEED_SPAN + 1, "victim.final_episodes", "100000"),
+    ("victim.selection_episodes", SEED_SPAN + 1, "victim.selection_episodes", ""),
+    ("adversary.final_episodes", SEED_SPAN + 1, "adversary.final_episodes", ""),
+    ("adversary.selection_episodes", SEED_SPAN + 1, "adversary.selection_episodes", ""),
+    ("gate.selection_episodes", SEED_SPAN + 1, "gate.selection_episodes", ""),
+    ("tentative.episodes", SEED_SPAN + 1, "tentative.episodes", ""),
+    ("evaluate.episodes", SEED_SPAN + 1, "evaluate.episodes", ""),
+    ("sarsa.diagnostic.episodes", SEED_SPAN + 1, "sarsa.diagnostic.episodes", ""),
+    ("sarsa.stochastic_episodes", SEED_SPAN - 50, "sarsa", "stochastic_episodes"),
+    ("sarsa.attacked_episodes", SEED_SPAN // 5, "sarsa", "len(attack_rates) x attacked_episodes"),
+    ("adversary.distill.episodes", 30_000, "adversary.distill", "rounds x episodes"),
+    # task lists and per-task tables
+    ("frame_attack_tasks", [], "frame_attack_tasks", "at least 1"),
+    ("tasks", ["Hopper-v5", "Ant-v5", "Hopper-v5"], "tasks", "more than once"),
+    ("frame_attack_tasks", ["Ant-v5", "Ant-v5"], "frame_attack_tasks", "more than once"),
+    ("tasks", ["Hoper-v5"], "tasks.0", "'Hopper-v5', 'HalfCheetah-v5'"),
+    ("tasks", ["Hopper-v5; rm -rf /"], "tasks.0", ""),
+    ("frame_attack_tasks", ["Pong-v5"], "frame_attack_tasks.0", ""),
+    ("tasks", ["Hopper-v5"], "frame_attack_tasks.1", "not in tasks"),
+    ("epsilon.Pong-v5", 0.1, "epsilon.Pong-v5", ""),
+    ("epsilon.Hopper-v5", DELETE, "epsilon", "no value for Hopper-v5"),
+    ("gate.frontier.attack_costs.Pong-v5", [0.1], "gate.frontier.attack_costs.Pong-v5", ""),
+    ("gate.frontier.attack_costs.Ant-v5", DELETE, "gate.frontier.attack_costs", "no value for Ant-v5"),
+    ("gate.frontier.timesteps.Walker2d-v5", DELETE, "gate.frontier.timesteps", "no value for Walker2d-v5"),
+    ("gate.timesteps.Hopper-v5", DELETE, "gate.timesteps", "no value for Hopper-v5"),
+    ("adversary.warm_start.Ant-v5", 1, "adversary.warm_start.Ant-v5", "boolean"),
+    ("source.Hopper-v5", "download", "source.Hopper-v5", ""),
+    # epsilon in (0, 1)
+    ("epsilon.Hopper-v5", 0.0, "epsilon.Hopper-v5", "greater than 0"),
+    ("epsilon.Hopper-v5", -0.1, "epsilon.Hopper-v5", "greater than 0"),
+    ("epsilon.Hopper-v5", 1.0, "epsilon.Hopper-v5", "less than 1"),
+    ("epsilon.Ant-v5", NAN, "epsilon.Ant-v5", ""),
+    # grids
+    ("tentative.quantiles", [], "tentative.quantiles", "at least 1"),
+    ("tentative.quantiles", [0.1, 0.1, 0.5], "tentative.quantiles", "strictly increasing"),
+    ("tentative.quantiles", [0.5, 0.2], "tentative.quantiles", "strictly increasing"),
+    ("tentative.quantiles", [0.5, 1.5], "tentative.quantiles.1", ""),
+    ("evaluate.random_rates", [], "evaluate.random_rates", "at least 1"),
+    ("evaluate.random_rates", [0.5, 0.3], "evaluate.random_rates", "strictly increasing"),
+    ("evaluate.random_rates", [0.0, 0.5], "evaluate.random_rates.0", "greater than 0"),
+    ("evaluate.random_rates", [0.5, 1.0], "evaluate.random_rates.1", "less than 1"),
+    ("sarsa.attack_rates", [0.5, 1.5], "sarsa.attack_rates.1", ""),
+    ("sarsa.attack_rates", [-0.1], "sarsa.attack_rates.0", ""),
+    ("gate.frontier.attack_costs.Hopper-v5", [], "gate.frontier.attack_costs.Hopper-v5", "at least 1"),
+    (
+        "gate.frontier.attack_costs.Hopper-v5",
+        [0.3, 0.1],
+        "gate.frontier.attack_costs.Hopper-v5",
+        "increasing",
+    ),
+    ("gate.frontier.attack_costs.Hopper-v5", [-0.1, 0.3], "gate.frontier.attack_costs.Hopper-v5.0", ""),
+    ("gate.frontier.attack_costs.Hopper-v5", [0.1, INF], "gate.frontier.attack_costs.Hopper-v5.1", ""),
+    ("gate.frontier.train_seeds", [], "gate.frontier.train_seeds", "at least 1"),
+    ("gate.frontier.train_seeds", [1, 2, 1], "gate.frontier.train_seeds", "more than once"),
+    ("gate.frontier.train_seeds", [-1], "gate.frontier.train_seeds.0", ""),
+    ("gate.frontier.timesteps.Hopper-v5", 0, "gate.frontier.timesteps.Hopper-v5", ""),
+    # seed bases at least SEED_SPAN apart, the new ones included
+    ("seeds.search", 350_000, "seeds.search", "sarsa=300000"),
+    ("seeds.confirmation", 650_000, "seeds.confirmation", "distill=600000"),
+    ("seeds.timing_control", 900_000, "seeds", "timing_control"),
+    ("seeds.sarsa_diagnostic", 950_000, "seeds.sarsa_diagnostic", "evaluation=900000"),
+    ("seeds.evaluation", 1_050_000, "seeds.evaluation", "sarsa_diagnostic=1000000"),
+    # other ranges and consistency
+    ("sarsa.target_update", 100_000, "sarsa.target_update", "never be refreshed"),
+    ("sarsa.stochastic_episodes", -1, "sarsa.stochastic_episodes", ""),
+    ("sarsa.diagnostic.gamma", 1.0, "sarsa.diagnostic.gamma", ""),
+    ("sarsa.diagnostic.states", 0, "sarsa.diagnostic.states", ""),
+    ("sarsa.diagnostic.horizon", 0, "sarsa.diagnostic.horizon", ""),
+    ("evaluate.bootstrap_reps", 0, "evaluate.bootstrap_reps", ""),
+    ("victim.ppo.batch_size", 1, "victim.ppo.batch_size", ""),
+    ("victim.timesteps.Hopper-v5", 0, "victim.timesteps.Hopper-v5", "greater than 0"),
+    # wrong types are not coerced: bools for ints, strings for numbers, floats for ints
+    ("victim.ppo.n_envs", True, "victim.ppo.n_envs", "integer"),
+    ("victim.timesteps.Hopper-v5", True, "victim.timesteps.Hopper-v5", "integer"),
+    ("sarsa.train_episodes", True, "sarsa.train_episodes", "integer"),
+    ("gate.frontier.train_seeds", [True], "gate.frontier.train_seeds.0", ""),
+    ("victim.ppo.learning_rate", "3e-4", "victim.ppo.learning_rate", "'3e-4'"),
+    ("sarsa.diagnostic.gamma", "0.99", "sarsa.diagnostic.gamma", ""),
+    ("victim.timesteps.Hopper-v5", "1e6", "victim.timesteps.Hopper-v5", "'1e6'"),
+    ("evaluate.bootstrap_reps", 2000.0, "evaluate.bootstrap_reps", "integer"),
+    ("report.dpi", 150.5, "report.dpi", ""),
+    # unknown keys (typos) at every level
+    ("epsion", {}, "epsion", "Extra inputs"),
+    ("victim.eval_evry", 10, "victim.eval_evry", "Extra inputs"),
+    ("seeds.evaluaton", 2_000_000, "seeds.evaluaton", "Extra inputs"),
+    ("adversary.distill.round", 4, "adversary.distill.round", "Extra inputs"),
+    ("sarsa.diagnostic.stats", 200, "sarsa.diagnostic.stats", "Extra inputs"),
+    ("gate.frontier.attack_cost", [0.1], "gate.frontier.attack_cost", "Extra inputs"),
+    ("evaluate.random_rate", [0.5], "evaluate.random_rate", "Extra inputs"),
+    # missing keys: nothing has a default
+    ("victim.ppo.gamma", DELETE, "victim.ppo.gamma", "Field required"),
+    ("seeds.timing_control", DELETE, "seeds.timing_control", "Field required"),
+    ("sarsa.diagnostic", DELETE, "sarsa.diagnostic", "Field required"),
+    ("sarsa.attack_rates", DELETE, "sarsa.attack_rates", "Field required"),
+    ("gate.frontier.train_seeds", DELETE, "gate.frontier.train_seeds", "Field required"),
+    ("evaluate.random_rates", DELETE, "evaluate.random_rates", "Field required"),
+    ("evaluate.bootstrap_reps", DELETE, "evaluate.bootstrap_reps", "Field required"),
+    ("report", DELETE, "report", "Field required"),
+]
+
+
+@pytest.mark.parametrize(("path", "value", "key", "text"), BAD, ids=[f"{p}={v!r}" for p, v, _, _ in BAD])
+def test_bad_value_is_rejected_naming_its_key(path, value, key, text):
     with pytest.raises(ConfigError) as info:
-        parse_params(raw)
-    for fragment in fragments:
-        assert fragment in str(info.value)
+        parse_params(mutate(path, value))
+    assert_names(info.value, key)
+    assert text in str(info.value)
+
+
+def test_enough_bad_variants():
+    assert len(BAD) >= 40
 
 
 def test_repo_params_are_valid():
     params = load_params(REPO / "params.yaml")
-    assert set(params.tasks) == {"Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5"}
+    assert params.tasks == list(TASKS)
     assert params.epsilon["Hopper-v5"] == 0.075
+    assert params.seeds.sarsa_diagnostic == 1_000_000
+    assert params.evaluate.random_rates == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+    assert params.sarsa.diagnostic.horizon == 200
+    assert params.gate.frontier.timesteps == dict.fromkeys(TASKS, 500_000)
 
 
-def test_tiny_params_are_valid():
-    assert parse_params(tiny_params()).victim.timesteps == {"Hopper-v5": 256}
-    assert parse_params(tiny_params("Ant-v5")).epsilon == {"Ant-v5": 0.15}
+@pytest.mark.parametrize("task", TASKS)
+def test_tiny_params_are_valid(task):
+    params = parse_params(demo.tiny_params(real(), task))
+    assert params.tasks == params.frame_attack_tasks == [task]
+    assert params.victim.timesteps == {task: 256}
+    assert params.gate.frontier.attack_costs == {task: [0.5]}
+    assert params.evaluate.bootstrap_reps == 50
 
 
-def test_unknown_task():
-    _bad(lambda r: r.update(tasks=["Hoper-v5"]), "tasks", "Hoper-v5", "Hopper-v5, HalfCheetah-v5")
+def test_tasks_are_the_literal_type():
+    assert get_args(Task) == TASKS == ("Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "Ant-v5")
 
 
-@pytest.mark.parametrize("eps", [0.0, -0.1, 1.0, 1.5])
-def test_epsilon_out_of_range(eps):
-    _bad(lambda r: r["epsilon"].update({"Hopper-v5": eps}), "epsilon.Hopper-v5", repr(eps))
+def test_integer_scan_keys_stay_integers():
+    raw = mutate("adversary.scan.Hopper-v5", [{"n_steps": 512}, {"learning_rate": 1e-3, "net_arch": [32]}])
+    adversary = parse_params(raw).adversary
+    assert adversary.scan["Hopper-v5"][0] == {"n_steps": 512}
+    assert {**adversary.scan["Hopper-v5"][1]} == {"learning_rate": 1e-3, "net_arch": [32]}
+    first, second = adversary.scan_settings("Hopper-v5")
+    assert type(first.n_steps) is int and first.n_steps == 512
+    assert first.learning_rate == adversary.ppo.learning_rate
+    assert second.learning_rate == 1e-3 and second.net_arch == [32] and second.n_steps == 256
 
 
-def test_epsilon_missing_for_a_task():
-    _bad(lambda r: r.update(epsilon={}), "epsilon", "no value for Hopper-v5")
-
-
-@pytest.mark.parametrize("steps", [0, -5])
-def test_non_positive_timesteps(steps):
-    _bad(
-        lambda r: r["victim"]["timesteps"].update({"Hopper-v5": steps}),
-        "victim.timesteps.Hopper-v5",
-        "greater than 0",
-    )
-
-
-def test_non_positive_episodes():
-    _bad(lambda r: r["victim"].update(final_episodes=0), "victim.final_episodes", "greater than 0")
-
-
-def test_unknown_key_is_a_typo():
-    _bad(lambda r: r["victim"].update(eval_evry=10), "victim.eval_evry", "Extra inputs are not permitted")
-    _bad(lambda r: r.update(epsion={}), "epsion")
-
-
-def test_wrong_type_is_not_coerced():
-    _bad(
-        lambda r: r["victim"]["timesteps"].update({"Hopper-v5": "1e6"}), "victim.timesteps.Hopper-v5", "'1e6'"
-    )
-    _bad(lambda r: r["victim"]["ppo"].update(learning_rate="fast"), "victim.ppo.learning_rate")
-
-
-def test_overlapping_seed_ranges():
-    _bad(lambda r: r["seeds"].update(search=5, evaluation=10), "seeds.search=5", "seeds.evaluation=10")
-
-
-def test_missing_key_has_no_silent_default():
-    _bad(lambda r: r["victim"]["ppo"].pop("gamma"), "victim.ppo.gamma", "Field required")
-
-
-def test_adversary_scan_overrides_are_checked():
-    task = "Hopper-v5"
-    _bad(lambda r: r["adversary"].update(scan={task: []}), f"adversary.scan.{task}")
-    _bad(lambda r: r["adversary"].update(scan={}), "adversary.scan: no value for Hopper-v5")
-    _bad(lambda r: r["adversary"].update(scan={"Pong-v5": [{}]}), "adversary.scan: unknown task")
-    _bad(lambda r: r["adversary"].update(scan={task: [{"learning_rat": 1e-3}]}), "learning_rat")
-    _bad(lambda r: r["adversary"].update(scan={task: [{"learning_rate": -1.0}]}), "learning_rate")
-    lrs = [s.learning_rate for s in parse_params(tiny_params()).adversary.scan_settings(task)]
+def test_repo_scan_learning_rates():
+    lrs = [s.learning_rate for s in load_params(REPO / "params.yaml").adversary.scan_settings("Hopper-v5")]
     assert lrs == [3e-4, 1e-3]
+
+
+def test_victim_overrides_merge():
+    raw = mutate("victim.overrides.Hopper-v5", {"log_std_init": -1.0, "net_arch": [32]})
+    victim = parse_params(raw).victim
+    ppo = victim.ppo_for("Hopper-v5")
+    assert ppo.log_std_init == -1.0 and ppo.net_arch == [32] and ppo.n_envs == victim.ppo.n_envs
+    assert victim.ppo_for("Walker2d-v5") == victim.ppo
+    assert victim.ppo_for("HalfCheetah-v5").net_arch == [256, 256]
+
+
+def test_train_seed_is_not_an_episode_base():
+    assert parse_params(mutate("seeds.train", 100_000)).seeds.train == 100_000
+
+
+def test_episode_totals_up_to_the_span_are_accepted():
+    raw = mutate("victim.final_episodes", SEED_SPAN)
+    raw = mutate("sarsa.attack_rates", [], raw)
+    raw = mutate("sarsa.stochastic_episodes", SEED_SPAN - 50 - 10, raw)  # + train + heldout episodes
+    params = parse_params(raw)
+    assert params.victim.final_episodes == SEED_SPAN and params.sarsa.attack_rates == []
+
+
+def test_every_error_is_reported_at_once():
+    raw = mutate("victim.ppo.learning_rate", NAN)
+    raw = mutate("evaluate.episodes", 0, raw)
+    with pytest.raises(ConfigError) as info:
+        parse_params(raw)
+    assert reported_keys(info.value) == ["victim.ppo.learning_rate", "evaluate.episodes"]
+
+
+@pytest.mark.parametrize(
+    ("content", "text"),
+    [
+        (b"tasks: [\xff]\n", "not UTF-8"),
+        (b"", "is empty"),
+        (b"# only a comment\n", "is empty"),
+        (b"- 1\n- 2\n", "mapping"),
+        (b"just a string\n", "mapping"),
+        (b"tasks: [unclosed\n", "not valid YAML"),
+        (b"tasks: [Hopper-v5]\ntasks: [Ant-v5]\n", "twice"),
+        (b"tasks: [Hopper-v5]\n", "invalid params"),
+    ],
+)
+def test_bad_file_names_the_file(tmp_path, content, text):
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError) as info:
+        load_params(path)
+    assert str(path) in str(info.value)
+    assert text in str(info.value)
 
 
 def test_not_a_mapping_and_missing_file(tmp_path):
@@ -93,35 +289,16 @@ def test_not_a_mapping_and_missing_file(tmp_path):
         parse_params([1, 2])
     with pytest.raises(ConfigError, match="not found"):
         load_params(tmp_path / "nope.yaml")
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("tasks: [unclosed\n")
-    with pytest.raises(ConfigError, match="not valid YAML"):
-        load_params(bad)
-
-
-def test_victim_overrides_are_checked():
-    _bad(
-        lambda r: r["victim"]["overrides"].update({"Hopper-v5": {"log_std": -1.0}}),
-        "overrides.Hopper-v5",
-        "log_std",
-    )
-    _bad(lambda r: r["victim"]["overrides"].update({"Hopper-v5": {"n_epochs": 0}}), "n_epochs")
-    raw = tiny_params()
-    raw["victim"]["overrides"]["Hopper-v5"] = {"log_std_init": -1.0, "net_arch": [32]}
-    ppo = parse_params(raw).victim.ppo_for("Hopper-v5")
-    assert ppo.log_std_init == -1.0 and ppo.net_arch == [32] and ppo.n_envs == raw["victim"]["ppo"]["n_envs"]
-
-
-def test_frame_attack_tasks_must_be_a_subset():
-    _bad(lambda r: r.update(frame_attack_tasks=["Ant-v5"]), "frame_attack_tasks", "not in tasks")
 
 
 def test_episode_seeds():
     assert episode_seeds(900_000, 3) == [900_000, 900_001, 900_002]
     with pytest.raises(ConfigError):
         episode_seeds(0, 0)
+    with pytest.raises(ConfigError):
+        episode_seeds(0, SEED_SPAN + 1)
 
 
 def test_repo_params_round_trip_through_yaml():
-    raw = yaml.safe_load((REPO / "params.yaml").read_text())
-    assert parse_params(raw) == load_params(REPO / "params.yaml")
+    assert parse_params(real()) == load_params(REPO / "params.yaml")
+    assert parse_params(tiny_params()) == parse_params(yaml.safe_load(yaml.safe_dump(tiny_params())))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from ssmdp.demo import scratch_copy
 
 
@@ -21,3 +23,13 @@ def test_scratch_copy_can_keep_an_earlier_runs_artefacts(tmp_path):
     assert (dest / "params.yaml").read_text() != "edited"  # code and params are refreshed
     scratch_copy(dest)
     assert not (dest / "data").exists()
+
+
+def test_scratch_copy_refuses_a_directory_it_did_not_make(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    with pytest.raises(FileExistsError, match="not a scratch copy"):
+        scratch_copy(mine)
+    assert (mine / "thesis.tex").read_text() == "years of work"
+    scratch_copy(tmp_path / "empty-is-fine")

@@ -10,7 +10,7 @@ from conftest import TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp.config import PPOSettings
-from ssmdp.gate_training import bias_towards_attack
+from ssmdp.gate_training import bias_towards_attack, save_gate
 from ssmdp.gates import Always, LearnedGate, Never, RandomGate, Tentative
 from ssmdp.ppo import build_ppo
 from ssmdp.rollout import rollout
@@ -86,21 +86,36 @@ def test_tentative_at_infinite_beta_is_clean_and_at_minus_infinity_is_full_time(
     assert high.summary()["attack_rate"] == 0.0 and low.summary()["attack_rate"] == 1.0
 
 
-@pytest.mark.parametrize("show_delta", [False, True])
-def test_learned_gate_round_trip_and_start_bias(tmp_path, victim, show_delta):
+@pytest.fixture(scope="module")
+def adversary(tmp_path_factory, victim):
+    """An untrained adversary artefact for ``victim``, loaded as the gate stage loads it."""
+    from ssmdp.attacks import OptimalAttack, write_adversary_manifest
+    from ssmdp.io import atomic_save
+    from ssmdp.mdp import SAMDP
+
+    out = tmp_path_factory.mktemp("adversary")
     ppo = PPOSettings.model_validate(tiny_params()["adversary"]["ppo"])
-    env = SSMDP(make_vec_env(TASK, n_envs=2, seed=0), victim, Push(), show_delta=show_delta)
+    model = build_ppo(ppo, SAMDP(make_vec_env(TASK, n_envs=1, seed=0), victim, 0.075), seed=0)
+    atomic_save(out / "model.zip", model.save)
+    write_adversary_manifest(out, TASK, victim, 0.075, model.policy)
+    return OptimalAttack.load(out, 0.075, victim)
+
+
+@pytest.mark.parametrize("show_delta", [False, True])
+def test_learned_gate_round_trip_and_start_bias(tmp_path, victim, adversary, show_delta):
+    ppo = PPOSettings.model_validate(tiny_params()["adversary"]["ppo"])
+    env = SSMDP(make_vec_env(TASK, n_envs=2, seed=0), victim, adversary, show_delta=show_delta)
     model = build_ppo(ppo, env, seed=0)
     bias_towards_attack(model.policy, 0.95)
-    model.save(tmp_path / "gate.zip")
-    gate = LearnedGate.load(tmp_path / "gate.zip", victim.obs_dim, show_delta)
+    save_gate(model, tmp_path / "gate", victim, adversary, show_delta)
+    gate = LearnedGate.load(tmp_path / "gate" / "model.zip", victim, show_delta, adversary)
     x = victim.normalize(np.random.default_rng(0).normal(size=(64, 11)))
-    np.testing.assert_array_equal(gate.decide(x, Push().perturb(x)), 1)  # deterministic: argmax
+    np.testing.assert_array_equal(gate.decide(x, adversary.perturb(x)), 1)  # deterministic: argmax
     import torch
 
     probs = model.policy.get_distribution(torch.as_tensor(env.reset())).distribution.probs[:, 1]
     assert torch.allclose(probs, torch.tensor(0.95), atol=0.02)
-    with pytest.raises(CheckpointError, match="expected observation"):
-        LearnedGate.load(tmp_path / "gate.zip", victim.obs_dim, not show_delta)
+    with pytest.raises(CheckpointError, match=f"show_delta is {show_delta}, expected {not show_delta}"):
+        LearnedGate.load(tmp_path / "gate" / "model.zip", victim, not show_delta, adversary)
     with pytest.raises(CheckpointError, match="missing"):
-        LearnedGate.load(tmp_path / "nope.zip", victim.obs_dim, show_delta)
+        LearnedGate.load(tmp_path / "nope.zip", victim, show_delta, adversary)

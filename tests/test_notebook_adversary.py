@@ -11,7 +11,7 @@ from ssmdp.attacks import OptimalAttack
 
 
 @pytest.mark.slow
-def test_adversary_notebook_tiny(tmp_path, victim_dir):
+def test_adversary_notebook_tiny(tmp_path, victim_dir, victim):
     out = tmp_path / "adversary"
     run_stage_notebook("02_adversary", tmp_path, victim_dir=str(victim_dir), out_dir=str(out))
     for name in ("model.zip", "metrics.json", "curve.csv", "curve.png"):
@@ -22,4 +22,4 @@ def test_adversary_notebook_tiny(tmp_path, victim_dir):
     for method in ("none", "random_attack", "optimal_attack"):
         assert metrics[method]["episodes"] == 2
     assert metrics["optimal_attack"]["attack_rate"] == 1.0 and metrics["none"]["attack_rate"] == 0.0
-    OptimalAttack.load(out, 0.075, 11)
+    OptimalAttack.load(out, 0.075, victim)

@@ -14,7 +14,7 @@ from ssmdp.victim import Victim
 def test_victim_notebook_tiny(tmp_path):
     out = tmp_path / "victim"
     run_stage_notebook("01_victim", tmp_path, out_dir=str(out))
-    for name in ("model.zip", "vecnormalize.pkl", "metrics.json", "curve.csv", "curve.png"):
+    for name in ("model.zip", "normalizer.npz", "manifest.json", "metrics.json", "curve.csv", "curve.png"):
         assert (out / name).is_file(), name
     assert not list(out.glob(".*")), "a temporary file was left behind"
     metrics = json.loads((out / "metrics.json").read_text())

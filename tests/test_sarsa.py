@@ -45,7 +45,11 @@ def _settings(**override) -> SarsaSettings:
         "ramp_fraction": 1.0,
         "weight": 0.0,
         "train_episodes": 1,
+        "stochastic_episodes": 0,
+        "attack_rates": [],
+        "attacked_episodes": 0,
         "heldout_episodes": 1,
+        "diagnostic": {"states": 1, "episodes": 1, "horizon": 1, "gamma": 0.9},
     }
     return SarsaSettings.model_validate({**base, **override})
 
@@ -389,7 +393,7 @@ def test_sarsa_config_rejects_bad_values(key, value, fragment):
 
 
 def test_sarsa_config_cross_checks_and_typos():
-    _bad(lambda s: s.update(target_update=51), "sarsa", "target_update=51 exceeds iterations=50")
+    _bad(lambda s: s.update(target_update=51), "sarsa.target_update", "exceeds iterations=50", "got 51")
     _bad(lambda s: s.update(heldout_episodes=100_000), "sarsa", "exceeds 100000")
     _bad(lambda s: s.update(wieght=0.1), "sarsa.wieght", "Extra inputs")
     _bad(lambda s: s.pop("radius"), "sarsa.radius", "Field required")

@@ -9,7 +9,9 @@ import pytest
 import torch
 from conftest import TASK
 
-from ssmdp.victim import MODEL_FILE, VECNORMALIZE_FILE, CheckpointError, SB3Actor, Victim
+from ssmdp.artefacts import sha256_file
+from ssmdp.io import read_json, write_json
+from ssmdp.victim import MODEL_FILE, NORMALIZER_FILE, CheckpointError, SB3Actor, Victim
 
 
 def test_shapes_and_batching(victim):
@@ -29,7 +31,14 @@ def test_normalize_matches_vecnormalize(victim, victim_dir):
 
     from ssmdp.envs import make_env
 
-    vn = VecNormalize.load(str(victim_dir / VECNORMALIZE_FILE), DummyVecEnv([lambda: make_env(TASK)]))
+    with np.load(victim_dir / NORMALIZER_FILE, allow_pickle=False) as stats:
+        vn = VecNormalize(
+            DummyVecEnv([lambda: make_env(TASK)]),
+            training=False,
+            clip_obs=float(stats["clip_obs"]),
+            epsilon=float(stats["epsilon"]),
+        )
+        vn.obs_rms.mean, vn.obs_rms.var = stats["mean"], stats["var"]
     obs = np.random.default_rng(1).normal(scale=5, size=(5, 11))
     np.testing.assert_allclose(victim.normalize(obs), vn.normalize_obs(obs), rtol=1e-5, atol=1e-5)
     assert np.abs(victim.normalize(obs * 1e6)).max() <= 10.0
@@ -73,19 +82,34 @@ def test_missing_checkpoint(tmp_path):
         Victim.load(tmp_path, TASK)
 
 
+def _vouch(directory):
+    """Make the manifest list the files as they are now, so the loader gets to parse them."""
+    manifest = read_json(directory / "manifest.json")
+    manifest["files"] = {name: sha256_file(directory / name) for name in manifest["files"]}
+    write_json(directory / "manifest.json", manifest)
+
+
 def test_corrupt_checkpoint(tmp_path, victim_dir):
-    shutil.copy(victim_dir / VECNORMALIZE_FILE, tmp_path / VECNORMALIZE_FILE)
-    (tmp_path / MODEL_FILE).write_bytes(b"not a zip")
+    d = tmp_path / "victim"
+    shutil.copytree(victim_dir, d)
+    (d / MODEL_FILE).write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError, match="incomplete or mismatched"):
+        Victim.load(d, TASK)
+    _vouch(d)
     with pytest.raises(CheckpointError, match="not a readable SB3 PPO"):
-        Victim.load(tmp_path, TASK)
-    shutil.copy(victim_dir / MODEL_FILE, tmp_path / MODEL_FILE)
-    (tmp_path / VECNORMALIZE_FILE).write_bytes(b"\x80\x04garbage")
-    with pytest.raises(CheckpointError, match="not a readable VecNormalize"):
-        Victim.load(tmp_path, TASK)
+        Victim.load(d, TASK)
+    shutil.copy(victim_dir / MODEL_FILE, d / MODEL_FILE)
+    (d / NORMALIZER_FILE).write_bytes(b"\x80\x04garbage")
+    _vouch(d)
+    with pytest.raises(CheckpointError, match="not a readable normalizer"):
+        Victim.load(d, TASK)
+    (d / NORMALIZER_FILE).unlink()
+    with pytest.raises(CheckpointError, match=r"missing: .*normalizer\.npz"):
+        Victim.load(d, TASK)
 
 
 def test_victim_of_another_task(victim_dir):
-    with pytest.raises(CheckpointError, match=r"HalfCheetah-v5 gives \(17,\)"):
+    with pytest.raises(CheckpointError, match=r"task is 'Hopper-v5', expected 'HalfCheetah-v5'"):
         Victim.load(victim_dir, "HalfCheetah-v5")
 
 
@@ -94,14 +118,16 @@ def test_unknown_task(victim_dir):
         Victim.load(victim_dir, "Humanoid-v9")
 
 
-def test_sb3_actor_is_exactly_the_distribution_mode(victim_dir):
+def test_sb3_actor_is_exactly_the_distribution_mode(victim_dir, victim):
     from stable_baselines3 import PPO
 
-    policy = PPO.load(victim_dir / MODEL_FILE, device="cpu").policy
+    policy = PPO.load(victim_dir / MODEL_FILE, device="cpu").policy  # our own fixture: trusted
     x = torch.as_tensor(np.random.default_rng(4).normal(0, 3, (64, 11)).astype(np.float32))
     with torch.no_grad():
         expected = policy.get_distribution(x).get_actions(deterministic=True)
         assert torch.equal(SB3Actor(policy)(x), expected)  # bit for bit: committed results rely on it
+        # The policy rebuilt from the weights alone (Victim.load) is the same, bit for bit.
+        assert torch.equal(victim.actor(x), expected)
 
 
 def test_sb3_actor_refuses_a_discrete_policy(tmp_path):

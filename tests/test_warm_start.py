@@ -115,7 +115,7 @@ def test_distill_settings_reject_bad_values():
 
 
 @pytest.mark.slow
-def test_warm_started_adversary_notebook_scores_its_start(tmp_path, victim_dir):
+def test_warm_started_adversary_notebook_scores_its_start(tmp_path, victim_dir, victim):
     params = tiny_params()
     params["adversary"]["warm_start"] = {TASK: True}
     out = tmp_path / "adversary"
@@ -125,4 +125,4 @@ def test_warm_started_adversary_notebook_scores_its_start(tmp_path, victim_dir):
         assert [r["round"] for r in run["distill"]] == [0, 1]
     curve = (out / "curve.csv").read_text().splitlines()
     assert sum(line.startswith("0,") for line in curve[1:]) == len(metrics["scan"])  # each run's start
-    OptimalAttack.load(out, EPS, 11)
+    OptimalAttack.load(out, EPS, victim)

@@ -163,19 +163,26 @@ as h, the victim would simply be fragile rather than attacked.""",
             "md",
             """# Stage 3 — Robust Sarsa Q′
 
-Q′(x, a) estimates the victim's own action values (Zhang et al. 2020): an MLP on the normalized
-observation and the action, fitted on the victim's clean transitions (`seeds.sarsa` episodes) with
-the Sarsa target r + γ·Q′(x′, π(x′))·(1 − terminal) — each transition paired with its own successor —
-plus the robustness regularizer: the spread of Q′ over an L∞ ball around the action, bounded by
-interval bound propagation, with the ball's radius ramped up from 0.
+Q′(x, a) estimates the clean victim's action values (Zhang et al. 2020): an MLP on the normalized
+observation and the action, fitted with the target r + γ·Q′(x′, π(x′))·(1 − terminal), π(x′) being
+the clean victim's deterministic next action, each transition paired with its own successor, plus
+the robustness regularizer: the spread of Q′ over an L∞ ball around the action, bounded by interval
+bound propagation, with the ball's radius ramped up from 0.
 
-How good Q′ is, not only its loss: on held-out episodes, the correlation between Q′(x, π(x)) and the
-measured discounted return-to-go.
+The Tentative Frame Attack compares Q′ at two actions, π(x) and π(x + δ), at states where attacks
+happen, so the behaviour data covers both (`seeds.sarsa` episodes): the clean victim, the victim
+sampling from its own Gaussian policy, and h applied at random steps for each rate of
+`sarsa.attack_rates`. Q′ is judged where it is used: the timing signal (below) on
+`seeds.sarsa_diagnostic` episodes under the Optimal Attack; and, labelled as such, its fit on
+held-out clean episodes.
 
-Artefacts (`data/<task>/sarsa/`): `q.pt` (state dict + sizes), `metrics.json`.""",
+Artefacts (`data/<task>/sarsa/`): `q.pt` (state dict + sizes), `manifest.json`, `metrics.json`,
+`timing.csv` (t(x) and G(x) of the diagnostic states) and `fit.png`.""",
         ),
         task_parameters(
-            "victim_dir = None  # default: data/<task>/victim", "out_dir = None  # default: data/<task>/sarsa"
+            "data_dir = None  # default: data/<task>; reads victim/ and adversary/",
+            "out_dir = None  # default: data/<task>/sarsa",
+            "dpi = 120",
         ),
         (
             "code",
@@ -189,27 +196,45 @@ from ssmdp.io import atomic_save
 from ssmdp.sarsa_training import train_sarsa
 
 params = load_params(params_path)
-out = Path(out_dir or f"data/{task}/sarsa")
-print(params.sarsa.model_dump())""",
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "sarsa")""",
         ),
         (
             "code",
-            """result = train_sarsa(task, params, Path(victim_dir or f"data/{task}/victim"), out)
+            """result = train_sarsa(task, params, data / "victim", data / "adversary", out)
 result.metrics""",
         ),
         (
             "code",
             """history = pd.DataFrame(result.history)
-fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.5))
+m = result.metrics
+fig, (a, b, c) = plt.subplots(1, 3, figsize=(14, 3.8))
 history.plot(x="step", y=["td_loss", "robust_loss"], logy=True, ax=a, title="fit")
-b.scatter(result.heldout_returns, result.heldout_q, s=2, alpha=0.3)
+b.scatter(result.timing.gap, result.timing.t, s=6, alpha=0.5)
 b.set(
+    xlabel="simulated one-step gap G(x)",
+    ylabel="t(x) = Q′(x, π(x)) − Q′(x, π(x + δ))",
+    title=f"timing signal under attack: Pearson {m['timing_signal']['pearson']:.2f}, "
+    f"Spearman {m['timing_signal']['spearman']:.2f}",
+)
+c.scatter(result.heldout_returns, result.heldout_q, s=2, alpha=0.3)
+c.set(
     xlabel="measured discounted return-to-go",
     ylabel="Q′(x, π(x))",
-    title=f"held-out episodes: Pearson {result.metrics['quality']['pearson']:.3f}",
+    title=f"on-policy fit (clean states): Pearson {m['on_policy_quality']['pearson']:.3f}",
 )
+for ax in (a, b, c):
+    ax.title.set_fontsize(9)
 fig.tight_layout()
-atomic_save(out / "fit.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
+atomic_save(out / "fit.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
+        ),
+        (
+            "md",
+            """The middle panel is the one that matters for the Tentative Frame Attack: at states visited
+under the Optimal Attack it compares t(x) with G(x), the simulated cost to the victim of one
+attacked step there (return after π(x + δ) then the clean victim, against π(x) then the clean
+victim; `sarsa.diagnostic`). The right panel is the fit on the victim's own clean states, which says
+nothing about how Q′ varies with its action input.""",
         ),
     ],
     "04_tentative.ipynb": [
@@ -320,20 +345,87 @@ fig.tight_layout()
 atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
         ),
     ],
+    "07_frontier.ipynb": [
+        (
+            "md",
+            """# Stage 7 — the Optimal Frame Attack's frontier over the attack cost λ
+
+The SS-MDP's reward −r − λ·g charges λ per attacked step, so a larger λ makes the gate attack less
+often. For each λ of `gate.frontier.attack_costs` and each PPO seed of `gate.frontier.train_seeds`,
+a gate is trained for `gate.frontier.timesteps` steps and kept at its best on the
+`seeds.gate_selection` episodes (as the Table 1 gate, which is λ = 0), then evaluated on the
+evaluation episodes. The runs execute as Ray tasks: every core here, or the cluster at
+`RAY_ADDRESS`; each is seeded, so where it ran changes nothing.
+
+Each λ's point is the mean over seeds × episodes with rliable's 95 % CI; its timing gain is paired
+per episode against random timing at the point's attack rate.
+
+Artefacts (`data/<task>/frontier/`): `points.csv`, `runs.csv`, `episodes.csv`, `gates/<run>/`
+(each run's gate artefact), `frontier.png`.""",
+        ),
+        task_parameters(
+            "data_dir = None  # default: data/<task>; reads victim/ and adversary/",
+            "out_dir = None  # default: data/<task>/frontier",
+            "dpi = 120",
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from ssmdp.config import load_params
+from ssmdp.frontier import frontier_task
+from ssmdp.io import atomic_save
+
+params = load_params(params_path)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "frontier")""",
+        ),
+        ("code", "points = frontier_task(task, params, data, out)\npoints"),
+        (
+            "code",
+            """runs = pd.read_csv(out / "runs.csv")
+fig, ax = plt.subplots(figsize=(6, 3.8))
+ax.scatter(runs["attack_rate"], runs["return_mean"], s=12, c="tab:green", alpha=0.5, label="one run (seed)")
+ax.errorbar(points["attack_rate"], points["return_mean"],
+            yerr=[points["return_mean"] - points["ci_low"], points["ci_high"] - points["return_mean"]],
+            fmt="*", ms=11, c="tab:green", label="OFA at λ (95 % CI)")
+ax.scatter(points["attack_rate"], points["random_return_mean"], marker="o", c="tab:gray",
+           label="random timing at that rate")
+for _, r in points.iterrows():
+    ax.annotate(f"λ={r['attack_cost']:g}", (r["attack_rate"], r["return_mean"]), fontsize=7,
+                xytext=(4, 4), textcoords="offset points")
+ax.set(xlabel="attack rate", ylabel="return (evaluation episodes)", title=f"{task}: OFA frontier")
+ax.legend(fontsize=7)
+fig.tight_layout()
+atomic_save(out / "frontier.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
+        ),
+    ],
     "06_evaluate.ipynb": [
         (
             "md",
-            """# Stage 6 — evaluation
+            """# Stage 6 — evaluation, with random timing as the control
 
 Every method on the same `evaluate.episodes` episodes of `seeds.evaluation` — used by nothing else
 — through the one rollout loop: `none`, `optimal_attack` (h every step), `tentative_frame` (h when
-t(x) > β*), `optimal_frame` (h when the learned gate says so).
+t(x) > β*), `optimal_frame` (h when the learned gate says so), and for each frame attack its
+control, h at random steps with the probability that frame attack attacked with
+(`random_at_tentative_frame`, `random_at_optimal_frame`). A frame attack's *timing gain* is its
+return minus its control's, paired per episode: negative means its choice of steps does more
+damage than chance at the same attack rate.
+
+Beside them, on the same episodes, the rate–damage curves of Fig. 2: random timing over
+`evaluate.random_rates` and the Tentative Frame Attack over its search's β grid.
 
 Artefacts (`data/<task>/evaluate/`): `episodes.csv` (one row per method and episode),
-`summary.json` (`{method: {mean, std, attack_rate, episodes}}`), `returns.png`.""",
+`curves.csv`, `summary.json` (`methods` and `timing_gain`), `returns.png`.""",
         ),
         task_parameters(
-            "data_dir = None  # default: data/<task>", "out_dir = None  # default: data/<task>/evaluate"
+            "data_dir = None  # default: data/<task>",
+            "out_dir = None  # default: data/<task>/evaluate",
+            "dpi = 120",
         ),
         (
             "code",
@@ -342,6 +434,7 @@ Artefacts (`data/<task>/evaluate/`): `episodes.csv` (one row per method and epis
 import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
+from IPython.display import display
 
 from ssmdp.config import load_params
 from ssmdp.evaluate import evaluate_task
@@ -351,27 +444,36 @@ params = load_params(params_path)
 data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "evaluate")""",
         ),
-        ("code", "episodes, summary = evaluate_task(task, params, data, out)\npd.DataFrame(summary).T"),
         (
             "code",
-            """fig, ax = plt.subplots(figsize=(6, 3.5))
+            """episodes, summary = evaluate_task(task, params, data, out)
+display(pd.DataFrame(summary["methods"]).T)
+pd.DataFrame(summary["timing_gain"]).T""",
+        ),
+        (
+            "code",
+            """fig, ax = plt.subplots(figsize=(8, 3.5))
 sns.boxplot(data=episodes, x="method", y="return", ax=ax)
-ax.set(title=f"{task}: return per episode", xlabel="")
+ax.set(title=f"{task}: return per episode ({params.evaluate.episodes} episodes)", xlabel="")
+ax.tick_params(axis="x", labelrotation=20, labelsize=7)
 fig.tight_layout()
-atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
+atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
         ),
     ],
-    "07_report.ipynb": [
+    "08_report.ipynb": [
         (
             "md",
-            """# Stage 7 — Table 1 and Fig. 2
+            """# Stage 8 — Table 1, the timing gains and Fig. 2
 
 Across all tasks: the paper's Table 1 layout (mean ± std over the evaluation episodes, each attack
-with its attack rate, the paper's own numbers beside ours where it has the task) and Fig. 2 (return
-vs. fraction of attacked steps: the TFA β sweep on search episodes as a curve, OA / TFA at β* / OFA
-on evaluation episodes as points, the clean return as a line).
+with its attack rate, the paper's own numbers beside ours where it has the task) with the
+random-timing control of each frame attack; the timing gains (each frame attack minus random timing
+at its own rate, paired per episode, with rliable's 95 % CIs); and Fig. 2, the rate–damage frontier
+(return vs. attack rate: random timing and the TFA β sweep as curves with their CIs, OFA and TFA at
+β* as points, OA at rate 1, the clean victim at 0), all on the evaluation episodes.
 
-Artefacts: `results/table1.md`, `results/table1.csv`, `results/fig2.png`, `results/metrics.json`.""",
+Artefacts: `results/table1.{md,csv}`, `results/timing_gain.{md,csv}`, `results/frontier.csv`,
+`results/fig2.png`, `results/metrics.json`.""",
         ),
         ("parameters", 'params_path = "params.yaml"\nresults_dir = "results"'),
         (
@@ -384,8 +486,11 @@ from ssmdp.config import load_params
 from ssmdp.report import write_report
 
 params = load_params(params_path)
-table_md, fig = write_report(params, Path("data"), Path(results_dir), Path("references/paper_table1.csv"))
-display(Markdown(table_md))""",
+table_md, gains_md, fig = write_report(
+    params, Path("data"), Path(results_dir), Path("references/paper_table1.csv")
+)
+display(Markdown(table_md))
+display(Markdown(gains_md))""",
         ),
         ("code", "fig"),
     ],

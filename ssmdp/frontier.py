@@ -1,0 +1,192 @@
+"""The Optimal Frame Attack's rate–damage frontier: gates trained at several attack costs λ and seeds.
+
+Each run is :func:`ssmdp.gate_training.train_gate` with ``gate.attack_cost = λ``, its own PPO seed
+and ``gate.frontier.timesteps``, kept at its best on the ``seeds.gate_selection`` episodes as the
+Table 1 gate is; then it is evaluated on the evaluation episodes. Runs are independent and
+seeded, so they execute as Ray tasks — every local core by default, an existing cluster when
+``RAY_ADDRESS`` is set — and give the same numbers wherever they ran.
+
+For every λ, the point is the mean return and attack rate over seeds × episodes with rliable's
+CI, and its timing gain is paired against random timing at the point's mean rate on the same
+episodes.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+@dataclass(frozen=True)
+class FrontierRun:
+    """One gate of the grid."""
+
+    attack_cost: float
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"lambda={self.attack_cost:g}-seed={self.seed}"
+
+
+def grid(task: str, params) -> list[FrontierRun]:
+    """The λ × seed grid of ``gate.frontier`` for ``task``."""
+    f = params.gate.frontier
+    return [FrontierRun(float(c), int(s)) for c in f.attack_costs[task] for s in f.train_seeds]
+
+
+def run_params(params, task: str, run: FrontierRun):
+    """``params`` as one frontier run sees them: its λ, its seed and the frontier's timesteps."""
+    gate = params.gate.model_copy(
+        update={"attack_cost": run.attack_cost, "timesteps": {task: params.gate.frontier.timesteps[task]}}
+    )
+    seeds = params.seeds.model_copy(update={"train": run.seed})
+    return params.model_copy(update={"gate": gate, "seeds": seeds})
+
+
+def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_dir: str) -> dict:
+    """Train one frontier gate into ``out_dir`` and evaluate it; returns its per-episode results."""
+    import torch
+
+    from ssmdp.attacks import OptimalAttack
+    from ssmdp.config import episode_seeds
+    from ssmdp.gate_training import train_gate
+    from ssmdp.gates import LearnedGate
+    from ssmdp.rollout import rollout
+    from ssmdp.victim import Victim
+
+    torch.set_num_threads(params.torch_threads)
+    p = run_params(params, task, run)
+    data = Path(data_dir)
+    metrics = train_gate(task, p, data / "victim", data / "adversary", out_dir)
+    victim = Victim.load(data / "victim", task)
+    adversary = OptimalAttack.load(data / "adversary", params.epsilon[task], victim)
+    gate = LearnedGate.load(Path(out_dir), victim, params.gate.show_delta, adversary)
+    seeds = episode_seeds(params.seeds.evaluation, params.evaluate.episodes)
+    res = rollout(victim, task, seeds, adversary=adversary, gate=gate, n_envs=params.rollout_envs)
+    return {
+        "attack_cost": run.attack_cost,
+        "seed": run.seed,
+        "returns": res.returns.tolist(),
+        "attack_rates": res.attack_rates.tolist(),
+        "episode_seeds": list(seeds),
+        "best_timesteps": metrics["best_timesteps"],
+        "selection_return": metrics["selection"]["mean"],
+        "wall_seconds": metrics["wall_seconds"],
+    }
+
+
+def run_grid(task: str, params, data_dir: str | Path, out_dir: str | Path) -> list[dict]:
+    """Every run of the grid as a Ray task (one CPU each); their results in grid order."""
+    import ray
+
+    runs = grid(task, params)
+    out_dir = Path(out_dir)
+    started = not ray.is_initialized()
+    if started:
+        # One torch thread per task (params.torch_threads); Ray's own workers log to this process.
+        ray.init(address=os.environ.get("RAY_ADDRESS"), include_dashboard=False, log_to_driver=True)
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(train_and_evaluate)
+        refs = [
+            remote.remote(task, params, str(Path(data_dir).resolve()), r, str((out_dir / r.name).resolve()))
+            for r in runs
+        ]
+        results = ray.get(refs)
+    finally:
+        if started:
+            ray.shutdown()
+    return results
+
+
+def summarize(
+    task: str, params, results: list[dict], data_dir: str | Path
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Per λ: the point (mean over seeds × episodes, CI) and its timing gain against random timing
+    at its mean rate on the same episodes. Returns (points, per-episode rows)."""
+    from ssmdp.attacks import OptimalAttack
+    from ssmdp.gates import RandomGate
+    from ssmdp.rollout import rollout
+    from ssmdp.stats import interval, paired_gain
+    from ssmdp.victim import Victim
+
+    data = Path(data_dir)
+    victim = Victim.load(data / "victim", task)
+    adversary = OptimalAttack.load(data / "adversary", params.epsilon[task], victim)
+    reps, control_seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
+    episodes = pd.DataFrame(
+        [
+            {
+                "attack_cost": r["attack_cost"],
+                "seed": r["seed"],
+                "episode_seed": s,
+                "return": ret,
+                "attack_rate": a,
+            }
+            for r in results
+            for s, ret, a in zip(r["episode_seeds"], r["returns"], r["attack_rates"], strict=True)
+        ]
+    )
+    points = []
+    for i, (cost, group) in enumerate(episodes.groupby("attack_cost", sort=True)):
+        table = group.pivot(index="seed", columns="episode_seed", values="return")
+        rate = float(group["attack_rate"].mean())
+        gate = RandomGate(rate, seed=control_seed + 200 + i)
+        control = rollout(victim, task, list(table.columns), adversary=adversary, gate=gate,
+                          n_envs=params.rollout_envs)  # fmt: skip
+        est = interval(table.to_numpy(), reps, control_seed)
+        gain = paired_gain(table.to_numpy(), control.returns, reps, control_seed)
+        points.append(
+            {
+                "attack_cost": cost,
+                "seeds": len(table),
+                "attack_rate": rate,
+                "return_mean": est["mean"],
+                "ci_low": est["ci_low"],
+                "ci_high": est["ci_high"],
+                "random_return_mean": float(control.returns.mean()),
+                "gain_mean": gain["mean"],
+                "gain_ci_low": gain["ci_low"],
+                "gain_ci_high": gain["ci_high"],
+                "p_better": gain["p_better"],
+            }
+        )
+        print(
+            f"[frontier] λ={cost:g}: return {est['mean']:.1f} [{est['ci_low']:.1f}, {est['ci_high']:.1f}] "
+            f"@ {rate:.3f}; random there {control.returns.mean():.1f}; gain {gain['mean']:+.1f} "
+            f"[{gain['ci_low']:+.1f}, {gain['ci_high']:+.1f}]",
+            flush=True,
+        )
+    return pd.DataFrame(points), episodes
+
+
+def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) -> pd.DataFrame:
+    """The ``frontier`` stage: train the grid, summarize, write ``points.csv``, ``episodes.csv`` and
+    ``runs.csv`` (one row a run) to ``out_dir``; each run's gate is in ``out_dir/gates/<run>/``."""
+    from ssmdp.io import atomic_save
+
+    out_dir = Path(out_dir)
+    results = run_grid(task, params, data_dir, out_dir / "gates")
+    points, episodes = summarize(task, params, results, data_dir)
+    runs = pd.DataFrame(
+        [
+            {
+                "attack_cost": r["attack_cost"],
+                "seed": r["seed"],
+                "attack_rate": float(np.mean(r["attack_rates"])),
+                "return_mean": float(np.mean(r["returns"])),
+                "selection_return": r["selection_return"],
+                "best_timesteps": r["best_timesteps"],
+                "wall_seconds": r["wall_seconds"],
+            }
+            for r in results
+        ]
+    )
+    atomic_save(out_dir / "runs.csv", lambda p: runs.to_csv(p, index=False))
+    atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
+    atomic_save(out_dir / "points.csv", lambda p: points.to_csv(p, index=False))
+    return points
