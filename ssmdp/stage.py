@@ -140,7 +140,11 @@ def restore_stale() -> list[str]:
 
 
 def _dvc_ancestors() -> list[int]:
-    """This process's ancestors up to the ``dvc`` process that started it (just the parent if none)."""
+    """This process's ancestors up to the ``dvc`` process that started it; none if DVC did not.
+
+    DVC does not pass SIGTERM on to its command, so the stage watches them and stops when one
+    ends. Started by hand, the stage gets its signals directly and watches nothing.
+    """
     chain, pid = [], os.getppid()
     while pid > 1:
         chain.append(pid)
@@ -152,7 +156,7 @@ def _dvc_ancestors() -> list[int]:
         if b"dvc" in cmdline:
             return chain
         pid = int(stat.rsplit(")", 1)[1].split()[1])
-    return chain[:1]
+    return []
 
 
 def _alive(pid: int) -> bool:
