@@ -10,7 +10,6 @@ stages:
       cmd: python -m ssmdp.stage victim@${item} notebooks/01_victim.ipynb executed/${item}/01_victim.ipynb -p task ${item}
       deps:
         - notebooks/01_victim.ipynb
-        - ssmdp/adversary_training.py
         - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
@@ -22,7 +21,6 @@ stages:
         - ssmdp/rollout.py
         - ssmdp/victim.py
         - ssmdp/victim_training.py
-        - ssmdp/warm_start.py
       params:
         - source.${item}
         - epsilon.${item}

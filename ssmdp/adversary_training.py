@@ -21,12 +21,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
 from ssmdp.artefacts import MODEL_FILE, policy_spec
-from ssmdp.attacks import OptimalAttack, RandomAttack, write_adversary_manifest
+from ssmdp.attacks import OptimalAttack, evaluate_adversary, write_adversary_manifest
 from ssmdp.config import Params, episode_seeds
 from ssmdp.envs import check_task
-from ssmdp.io import atomic_save, write_json
+from ssmdp.io import atomic_save
 from ssmdp.mdp import SAMDP
-from ssmdp.ppo import SelectBest, build_ppo
+from ssmdp.ppo import SelectBest, build_ppo, learn
 from ssmdp.rollout import rollout
 from ssmdp.victim import SB3Actor, Victim
 from ssmdp.warm_start import EffortPGD, distill
@@ -76,7 +76,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
             run_path = Path(scratch) / f"run{i}.zip"
             # A distilled start is a candidate too: PPO's first updates can make it worse.
             select = SelectBest(s.eval_every, evaluate, lambda m, p=run_path: m.save(p), include_start=warm)
-            model.learn(total_timesteps=s.timesteps[task], callback=select)
+            learn(model, s.timesteps[task], select, f"adversary@{task}")
             venv.close()
             specs.append(policy_spec(model.policy))  # a scan run may override the architecture
             runs.append(
@@ -105,33 +105,3 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
         "wall_seconds": wall,
     }
     return evaluate_adversary(task, params, victim, out_dir, record)
-
-
-def evaluate_adversary(task: str, params: Params, victim: Victim, out_dir: Path, record: dict) -> dict:
-    """Reload the adversary in ``out_dir`` (``model.zip`` and its ``manifest.json``) as any later
-    stage will, measure the victim on the ``seeds.evaluation`` episodes clean, under
-    :class:`RandomAttack` and under it, and write ``metrics.json``: those results, then ``record``
-    (how the adversary was made). Returns it."""
-    eps = params.epsilon[task]
-    attack = OptimalAttack.load(out_dir, eps, victim)
-    metrics = {"task": task, "epsilon": eps}
-    episodes = params.adversary.final_episodes
-    seeds = episode_seeds(params.seeds.evaluation, episodes)
-    n = params.rollout_envs
-    clean = rollout(victim, task, seeds, n_envs=n).summary()
-    noise = rollout(
-        victim, task, seeds, adversary=RandomAttack(eps, seed=params.seeds.train), n_envs=n
-    ).summary()
-    optimal = rollout(victim, task, seeds, adversary=attack, n_envs=n).summary()
-    metrics.update(
-        {
-            "episodes": episodes,
-            "episode_seeds": "seeds.evaluation",
-            "none": clean,
-            "random_attack": noise,
-            "optimal_attack": optimal,
-            **record,
-        }
-    )
-    write_json(out_dir / "metrics.json", metrics)
-    return metrics

@@ -29,14 +29,13 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from ssmdp.adversary_training import evaluate_adversary
+from ssmdp.artefacts import ACTIVATIONS
 from ssmdp.atla import AtlaMLP, load_atla_attack
-from ssmdp.attacks import OptimalAttack, write_adversary_manifest
+from ssmdp.attacks import OptimalAttack, evaluate_adversary, write_adversary_manifest
 from ssmdp.config import AtlaSource, Params, episode_seeds
 from ssmdp.envs import check_task, make_env
 from ssmdp.io import atomic_save, write_json
 from ssmdp.mdp import SAMDP
-from ssmdp.ppo import ACTIVATIONS
 from ssmdp.rollout import rollout
 from ssmdp.victim import MODEL_FILE, CheckpointError, ObsNormalizer, SB3Actor, Victim, save_victim
 

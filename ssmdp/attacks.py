@@ -145,3 +145,37 @@ class RandomAttack:
     def perturb(self, x: np.ndarray) -> np.ndarray:
         shape = np.shape(x)
         return self._eps32 * self.rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)
+
+
+def evaluate_adversary(task: str, params, victim: Victim, out_dir: Path, record: dict) -> dict:
+    """Reload the adversary in ``out_dir`` (``model.zip`` and its ``manifest.json``) as any later
+    stage will, measure the victim on the ``seeds.evaluation`` episodes clean, under
+    :class:`RandomAttack` and under it, and write ``metrics.json``: those results, then ``record``
+    (how the adversary was made). Returns it."""
+    from ssmdp.config import episode_seeds
+    from ssmdp.io import write_json
+    from ssmdp.rollout import rollout
+
+    eps = params.epsilon[task]
+    attack = OptimalAttack.load(out_dir, eps, victim)
+    metrics = {"task": task, "epsilon": eps}
+    episodes = params.adversary.final_episodes
+    seeds = episode_seeds(params.seeds.evaluation, episodes)
+    n = params.rollout_envs
+    clean = rollout(victim, task, seeds, n_envs=n).summary()
+    noise = rollout(
+        victim, task, seeds, adversary=RandomAttack(eps, seed=params.seeds.train), n_envs=n
+    ).summary()
+    optimal = rollout(victim, task, seeds, adversary=attack, n_envs=n).summary()
+    metrics.update(
+        {
+            "episodes": episodes,
+            "episode_seeds": "seeds.evaluation",
+            "none": clean,
+            "random_attack": noise,
+            "optimal_attack": optimal,
+            **record,
+        }
+    )
+    write_json(out_dir / "metrics.json", metrics)
+    return metrics

@@ -23,7 +23,7 @@ from ssmdp.config import Params, episode_seeds
 from ssmdp.envs import check_task
 from ssmdp.gates import LearnedGate
 from ssmdp.io import atomic_save, write_json
-from ssmdp.ppo import SelectBest, build_ppo
+from ssmdp.ppo import SelectBest, build_ppo, learn
 from ssmdp.rollout import rollout
 from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import CheckpointError, Victim
@@ -117,7 +117,7 @@ def train_gate(
         include_start=True,
     )
     t0 = time.perf_counter()
-    model.learn(total_timesteps=s.timesteps[task], callback=select)
+    learn(model, s.timesteps[task], select, f"gate@{task}")
     wall = time.perf_counter() - t0
     venv.close()
     curve = pd.DataFrame(select.selection.curve)

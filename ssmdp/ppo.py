@@ -11,23 +11,28 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.vec_env import VecCheckNan, VecEnv
 
+from ssmdp.artefacts import ACTIVATIONS
 from ssmdp.config import PPOSettings
-
-ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
 
 
 def build_ppo(settings: PPOSettings, env: VecEnv, seed: int, verbose: int = 0) -> PPO:
-    """An SB3 PPO with the given hyperparameters; the learning rate decays linearly to 0 if asked."""
+    """An SB3 PPO with the given hyperparameters; the learning rate decays linearly to 0 if asked.
+
+    The env is wrapped in SB3's ``VecCheckNan``, so a NaN or inf in an observation, a reward or the
+    policy's action stops training at once (see :func:`learn`); SB3's own logger, which would make
+    an empty ``/tmp/SB3-<time>`` folder per run, is replaced by one that writes nothing (progress is
+    printed by :class:`SelectBest`).
+    """
     lr = settings.learning_rate
     schedule = (lambda progress: progress * lr) if settings.anneal_lr else lr
-    return PPO(
+    model = PPO(
         "MlpPolicy",
-        env,
+        VecCheckNan(env, raise_exception=True),
         learning_rate=schedule,
         n_steps=settings.n_steps,
         batch_size=settings.batch_size,
@@ -47,6 +52,21 @@ def build_ppo(settings: PPOSettings, env: VecEnv, seed: int, verbose: int = 0) -
         device="cpu",
         verbose=verbose,
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
+def learn(model: PPO, timesteps: int, callback: BaseCallback, what: str, **kwargs) -> PPO:
+    """``model.learn``; a NaN or inf caught by ``VecCheckNan`` is re-raised naming ``what`` (task and
+    stage) and the env step it happened at."""
+    try:
+        return model.learn(total_timesteps=timesteps, callback=callback, **kwargs)
+    except ValueError as err:
+        if "nan" not in str(err).lower() and "inf" not in str(err).lower():
+            raise
+        raise FloatingPointError(
+            f"{what}: non-finite value at env step {model.num_timesteps:,}: {err}"
+        ) from None
 
 
 @dataclass

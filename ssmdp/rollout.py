@@ -5,7 +5,10 @@ Per step, for the whole batch of parallel episodes at once::
     x = victim.normalize(o);  δ = adversary.perturb(x);  g = gate.decide(x, δ);  a = victim.act(x + g·δ)
 
 Each episode is reset with its own seed, whichever parallel slot it lands in, so returns are a
-function of the seeds (and of the stochastic parts' own seeds), not of the batch layout.
+function of the seeds (and of the stochastic parts' own seeds): identical run to run for the same
+``n_envs``. Across batch layouts they agree only to floating-point precision (a batch of another
+size sums its matrix products in another order, and MuJoCo amplifies such differences over an
+episode), and likewise across machines.
 """
 
 from __future__ import annotations
@@ -127,6 +130,7 @@ def rollout(
         slot_episode = np.arange(n)  # episode index running in each slot, −1 once idle
         next_episode = n
         obs, _ = envs.reset(seed=seeds[:n])
+        step = 0
         while (slot_episode >= 0).any():
             x = victim.normalize(obs)
             if adversary is None:
@@ -141,6 +145,10 @@ def rollout(
                 )
             action = victim.act(x + g[:, None] * delta)
             obs, reward, terminated, truncated, _ = envs.step(action)
+            step += 1
+            if not (np.isfinite(action).all() and np.isfinite(obs).all() and np.isfinite(reward).all()):
+                what = "action" if not np.isfinite(action).all() else "observation or reward"
+                raise FloatingPointError(f"{task}: non-finite {what} at rollout step {step:,}")
 
             live = slot_episode >= 0
             ep = slot_episode[live]

@@ -170,25 +170,34 @@ def _alive(pid: int) -> bool:
 
 
 class _Child:
-    """papermill in its own process group, stopped as a whole."""
+    """papermill in its own process group, stopped with everything it started.
+
+    Some of the kernel's children leave the group (Ray's agents start sessions of their own), so
+    the whole tree is collected before anything is signalled.
+    """
 
     def __init__(self, argv: list[str]):
         self.proc = subprocess.Popen(argv, start_new_session=True)
 
     def stop(self) -> None:
-        if self.proc.poll() is not None:
-            return
+        import psutil
+
         try:
+            tree = [psutil.Process(self.proc.pid), *psutil.Process(self.proc.pid).children(recursive=True)]
+        except psutil.NoSuchProcess:
+            tree = []
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGTERM)
-            self.proc.wait(GRACE_SECONDS)
-        except subprocess.TimeoutExpired:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait()
-        except ProcessLookupError:
-            pass
-        # The kernel may outlive papermill in the same group; take the group down.
+        for p in tree:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                p.terminate()
+        _, alive = psutil.wait_procs(tree, timeout=GRACE_SECONDS)
+        for p in alive:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                p.kill()
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait()
 
 
 def _ignore_signals() -> None:

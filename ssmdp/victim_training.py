@@ -12,7 +12,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from ssmdp.config import Params, episode_seeds
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save, write_json
-from ssmdp.ppo import SelectBest, build_ppo
+from ssmdp.ppo import SelectBest, build_ppo, learn
 from ssmdp.rollout import rollout
 from ssmdp.victim import Victim, save_victim
 
@@ -56,7 +56,7 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
 
     select = SelectBest(s.eval_every, evaluate, save)
     t0 = time.perf_counter()
-    model.learn(total_timesteps=timesteps, callback=select, progress_bar=progress_bar)
+    learn(model, timesteps, select, f"victim@{task}", progress_bar=progress_bar)
     wall = time.perf_counter() - t0
     venv.close()
 

@@ -198,10 +198,7 @@ def test_repo_params_are_valid():
     params = load_params(REPO / "params.yaml")
     assert params.tasks == list(TASKS)
     assert params.epsilon["Hopper-v5"] == 0.075
-    assert params.seeds.sarsa_diagnostic == 1_000_000
-    assert params.evaluate.random_rates == [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
-    assert params.sarsa.diagnostic.horizon == 200
-    assert params.gate.frontier.timesteps == dict.fromkeys(TASKS, 500_000)
+    assert set(params.gate.frontier.timesteps) == set(params.frame_attack_tasks)
 
 
 @pytest.mark.parametrize("task", TASKS)

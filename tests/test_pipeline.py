@@ -32,7 +32,7 @@ def test_every_notebook_executed_without_error(pipeline):
         path = pipeline / "executed" / TASK / f"{name}.ipynb"
         assert path.is_file(), name
         assert not notebook_errors(path), name
-    assert not notebook_errors(pipeline / "executed" / "07_report.ipynb")
+    assert not notebook_errors(pipeline / "executed" / "08_report.ipynb")
 
 
 @pytest.mark.slow

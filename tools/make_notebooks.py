@@ -29,8 +29,9 @@ deterministically on the `seeds.victim_selection` episodes; the best checkpoint 
 return below is measured afterwards on 50 `seeds.evaluation` episodes, which played no part in the
 choice.
 
-Artefacts (`data/<task>/victim/`): `model.zip` (SB3 PPO), `vecnormalize.pkl` (frozen statistics),
-`metrics.json`, `curve.csv` and `curve.png`.
+Artefacts (`data/<task>/victim/`): `model.zip` (SB3 PPO), `normalizer.npz` (the frozen statistics,
+plain arrays), `manifest.json` (task, sizes, architecture, the files' sha256), `metrics.json`,
+`curve.csv` and `curve.png`.
 
 With `source.<task>: {atla: <file>}` in params.yaml nothing is trained: the victim embedded in Zhang
 et al.'s released attack file is written in the same SB3 formats (`ssmdp.atla_import`), its "curve"
@@ -93,7 +94,8 @@ measured on the 50 `seeds.evaluation` episodes: clean, uniform noise in the same
 and the Optimal Attack.
 
 Artefacts (`data/<task>/adversary/`): `model.zip` (SB3 PPO, input x, action Box(−1, 1, d)),
-`metrics.json`, `curve.csv`, `curve.png`.
+`manifest.json` (its task, ε and the victim it attacks, by content hash), `metrics.json`,
+`curve.csv`, `curve.png`.
 
 With `source.<task>: {atla: <file>}` in params.yaml nothing is trained: the adversary of Zhang et
 al.'s released attack file is written as an SB3 PPO (`ssmdp.atla_import`), checked to attack exactly
@@ -306,8 +308,8 @@ training starts there (P(g = 1) = `gate.init_attack_prob`) and keeps the best ch
 `seeds.gate_selection` episodes — the start included, so the kept gate is never weaker than the start
 on those episodes.
 
-Artefacts (`data/<task>/gate/`): `model.zip` (SB3 PPO, Discrete(2)), `metrics.json`, `curve.csv`,
-`curve.png`.""",
+Artefacts (`data/<task>/gate/`): `model.zip` (SB3 PPO, Discrete(2)), `manifest.json` (the
+victim and the adversary it gates, by content hash), `metrics.json`, `curve.csv`, `curve.png`.""",
         ),
         task_parameters(
             "data_dir = None  # default: data/<task>; reads victim/ and adversary/",
