@@ -10,6 +10,7 @@ stages:
       cmd: python -m ssmdp.stage victim@${item} notebooks/01_victim.ipynb executed/${item}/01_victim.ipynb -p task ${item}
       deps:
         - notebooks/01_victim.ipynb
+        - references/atla_release.sha256
         - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
@@ -69,6 +70,7 @@ stages:
       cmd: python -m ssmdp.stage adversary@${item} notebooks/02_adversary.ipynb executed/${item}/02_adversary.ipynb -p task ${item}
       deps:
         - notebooks/02_adversary.ipynb
+        - references/atla_release.sha256
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json

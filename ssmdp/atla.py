@@ -5,10 +5,17 @@ Their checkpoints (``ATLA_robust_RL``, ``model-ppo-*.model`` and ``attack-ppo-*.
 classes. Unpickling them normally would import, and run, whatever those names resolve to. Here
 they go through :class:`SafeUnpickler`: tensors, numpy arrays and plain containers are rebuilt,
 every other global becomes an inert :class:`ForeignObject` record of the state it was given, and
-known-dangerous globals (``os.system``, ``builtins.exec``, ``subprocess``, …) are refused outright::
+globals of the standard library (``os.system``, ``builtins.exec``, ``subprocess``, …) are refused
+outright::
 
     victim = load_atla_victim(".../model-ppo-hopper.model", "Hopper-v5")
     victim, adversary = load_atla_attack(".../attack-ppo-hopper.model", "Hopper-v5", epsilon=0.075)
+
+The input is treated as hostile throughout: the file, its zip members, the pickle's length, nesting
+and containers, and every piece of it quoted in an error message are capped (the ``MAX_*``
+constants), so a crafted file fails with :class:`CheckpointError` instead of exhausting memory or
+the stack. A released file is also checked against the checksums in
+``references/atla_release.sha256`` (:func:`verify_release_file`).
 """
 
 from __future__ import annotations
@@ -16,9 +23,15 @@ from __future__ import annotations
 import _compat_pickle
 import codecs
 import collections
+import functools
+import hashlib
 import io
 import itertools
+import math
+import os
 import pickle
+import reprlib
+import sys
 import types
 import zipfile
 from collections.abc import Callable, Mapping
@@ -42,6 +55,106 @@ HIDDEN_SIZES = (64, 64)
 # Released Ant files observe 111 dims: MuJoCo 1.5 filled the 84 contact-force entries that
 # gymnasium's Ant-v5 (105 dims) partly drops, so no truncation maps one onto the other faithfully.
 ANT_RELEASE_OBS_DIM = 111
+
+# ---------------------------------------------------------------------------------------------
+# Limits on untrusted input. The sixteen released files are 142–668 kB; six are legacy
+# (non-zip) pickles, ten zip archives of ≤ 80 members, ≤ 22 kB each and ≤ 297 kB in all. Their
+# pickles run ≤ 4,145 opcodes, nest 11 deep, hold containers of ≤ 14 items, dict keys that are
+# str or int, and strings of ≤ 23 characters. Each cap is one to four orders of magnitude above
+# that, and low enough that the worst a capped file can make the reader allocate stays far below
+# 1 GB (the largest term: ≤ ~150 bytes of Python objects per pickle opcode).
+# ---------------------------------------------------------------------------------------------
+
+#: Bytes of a checkpoint file (read with a bounded read, not trusting the file's reported size).
+MAX_FILE_BYTES = 16 << 20
+#: Members of a zip checkpoint (Python's zipfile holds a few hundred bytes per member).
+MAX_ZIP_MEMBERS = 10_000
+#: Uncompressed bytes of one zip member, as its header declares and as actually decompressed.
+MAX_ZIP_MEMBER_BYTES = 16 << 20
+#: Uncompressed bytes of all zip members together (a zip bomb's sum, overlapping members included).
+MAX_ZIP_TOTAL_BYTES = 64 << 20
+#: Bytes of one tensor, storage or numpy array, whatever shape and strides the pickle claims.
+MAX_TENSOR_BYTES = 16 << 20
+#: Opcodes of one pickle: bounds the objects unpickling can allocate.
+MAX_PICKLE_OPS = 1_000_000
+#: Nesting depth of the unpickled object graph (Python's repr, copy and == recurse on it).
+MAX_DEPTH = 100
+#: Items of one list, tuple, dict or set.
+MAX_CONTAINER_ITEMS = 100_000
+#: Objects plus characters of the unpickled graph with every shared part counted at each use: a
+#: pickle's memo lets ~5 bytes double a structure, so 400 bytes can stand for 2⁶⁴ objects that
+#: repr, == or json would walk one by one.
+MAX_EXPANDED_SIZE = 1 << 24
+#: Parts of one dict key or set item, which is hashed and compared recursively.
+MAX_KEY_ITEMS = 64
+#: Characters of any one piece of the file (a name, key, repr, error text) quoted in an error.
+MAX_MESSAGE_CHARS = 300
+
+#: ``sha256sum`` list of the released files, by ``<PPO|SAPPO>/<file name>``.
+RELEASE_CHECKSUMS = Path(__file__).resolve().parents[1] / "references" / "atla_release.sha256"
+
+
+def _clip(text: str, limit: int = MAX_MESSAGE_CHARS) -> str:
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
+
+
+class _BoundedRepr(reprlib.Repr):
+    """reprlib's size-limited repr, also for container subclasses and huge ints.
+
+    reprlib dispatches on the type's *name* and falls back to the full ``repr()`` (truncated only
+    afterwards) for anything it does not know, such as an ``OrderedDict`` or a foreign record
+    named ``int``; here dispatch goes by ``isinstance``.
+    """
+
+    _KINDS = (str, bytes, bytearray, int, dict, list, tuple, set, frozenset)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.maxlevel = 3
+        self.maxstring = self.maxother = 80
+        self.maxdict = self.maxlist = self.maxtuple = self.maxset = self.maxfrozenset = 10
+
+    def repr1(self, x: Any, level: int) -> str:
+        for kind in self._KINDS:
+            if isinstance(x, kind):
+                return getattr(self, f"repr_{kind.__name__}")(x, level)
+        return self.repr_instance(x, level)
+
+    def repr_int(self, x: int, level: int) -> str:
+        # repr() of an int over 4,300 digits raises ValueError; a pickle's LONG4 can hold one.
+        return super().repr_int(x, level) if x.bit_length() <= 256 else f"<int of {x.bit_length()} bits>"
+
+    def repr_bytes(self, x: bytes | bytearray, level: int) -> str:
+        return repr(bytes(x[: self.maxstring])) + ("…" if len(x) > self.maxstring else "")
+
+    repr_bytearray = repr_bytes
+
+    def repr_instance(self, x: Any, level: int) -> str:
+        # A storage's repr lists every element; a tensor's or array's is summarised but still
+        # walks all of it.
+        if isinstance(x, torch.Tensor | np.ndarray):
+            return f"<{type(x).__name__} {tuple(x.shape)} {x.dtype}>"
+        if isinstance(x, torch.storage.TypedStorage | torch.UntypedStorage):
+            return f"<{type(x).__name__}>"
+        return super().repr_instance(x, level)
+
+
+_REPR = _BoundedRepr()
+
+
+def _short(obj: Any) -> str:
+    """``repr(obj)`` for an error message, bounded whatever ``obj`` is (deep, huge, shared)."""
+    return _clip(_REPR.repr(obj))
+
+
+def _describe(err: BaseException) -> str:
+    """``type: message`` of an exception, without ``str()`` of arguments it was raised with."""
+    args = err.args
+    if len(args) == 1:
+        text = args[0] if isinstance(args[0], str) else _short(args[0])
+    else:
+        text = _short(args) if args else ""
+    return f"{type(err).__name__}: {_clip(text)}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -89,93 +202,291 @@ class ForeignObject:
         d = self.foreign_dict()
         if name in d:
             return d[name]
-        raise AttributeError(f"{self.foreign_module}.{self.foreign_name} record has no attribute {name!r}")
+        raise AttributeError(f"{self!r} has no attribute {name!r}")
 
     def __repr__(self) -> str:
-        return f"<ForeignObject {self.foreign_module}.{self.foreign_name}>"
+        return f"<ForeignObject {_clip(self.foreign_module, 100)}.{_clip(self.foreign_name, 100)}>"
+
+
+# The callables a torch/numpy weight file calls (REDUCE), each checking its arguments before it
+# builds anything: a pickle may call them with whatever it likes.
+
+
+def _refuse_args(what: str, args: tuple) -> CheckpointError:
+    return CheckpointError(f"refusing {what} with arguments {_short(args)}")
+
+
+def _ints(value: Any, limit: int = 64) -> bool:
+    return isinstance(value, tuple) and len(value) <= limit and all(type(i) is int for i in value)
+
+
+def _check_dtype(dtype: Any) -> np.dtype:
+    # Only plain numbers: object arrays would let the pickle smuggle arbitrary Python objects (and
+    # pointers) into numpy; structured and sub-array dtypes (kind "V") are in no weight file.
+    if not (isinstance(dtype, np.dtype) and dtype.kind in "biufc" and dtype.fields is None):
+        raise CheckpointError(f"refusing numpy dtype {_short(dtype)} (only plain numeric dtypes)")
+    return dtype
+
+
+def _check_array(array: np.ndarray) -> None:
+    _check_dtype(array.dtype)
+    if array.nbytes > MAX_TENSOR_BYTES:
+        raise CheckpointError(f"refusing a numpy array of {array.nbytes} bytes (limit {MAX_TENSOR_BYTES})")
+
+
+def _safe_dtype(*args: Any) -> np.dtype:
+    # numpy pickles a dtype as np.dtype("f8", False, True), then BUILD with its state.
+    if not (1 <= len(args) <= 3 and type(args[0]) is str and len(args[0]) <= 16):
+        raise _refuse_args("numpy.dtype", args)
+    if not all(type(a) in (bool, int) for a in args[1:]):  # align, copy (0/1 in older pickles)
+        raise _refuse_args("numpy.dtype", args)
+    return _check_dtype(np.dtype(*args))
+
+
+def _numpy_multiarray() -> Any:
+    return getattr(np, "_core", None) or np.core
+
+
+def _np_reconstruct(*args: Any) -> np.ndarray:
+    # numpy pickles an array as _reconstruct(ndarray, (0,), b"b"), then BUILD with its data.
+    if not (len(args) == 3 and args[0] is np.ndarray and args[1] == (0,) and args[2] in (b"b", "b")):
+        raise _refuse_args("numpy _reconstruct", args)
+    return _numpy_multiarray().multiarray._reconstruct(np.ndarray, (0,), args[2])
+
+
+def _np_scalar(*args: Any) -> np.generic:
+    if not (len(args) == 2 and isinstance(args[0], np.dtype) and type(args[1]) is bytes):
+        raise _refuse_args("numpy scalar", args)
+    if len(args[1]) != _check_dtype(args[0]).itemsize:
+        raise _refuse_args("numpy scalar", args)
+    return _numpy_multiarray().multiarray.scalar(*args)
 
 
 def _latin1_encode(text: str, encoding: str = "utf-8") -> bytes:
     # Protocol-2 pickles written by Python 3 store bytes as _codecs.encode(str, "latin1").
-    if not isinstance(text, str) or codecs.lookup(encoding).name not in ("iso8859-1", "utf-8"):
-        raise CheckpointError(f"refusing _codecs.encode({type(text).__name__}, {encoding!r})")
+    if not isinstance(text, str) or not isinstance(encoding, str) or len(encoding) > 32:
+        raise _refuse_args("_codecs.encode", (text, encoding))
+    if codecs.lookup(encoding).name not in ("iso8859-1", "utf-8"):
+        raise _refuse_args("_codecs.encode", (text, encoding))
     return codecs.encode(text, encoding)
 
 
-def _safe_dtype(*args: Any) -> np.dtype:
-    dtype = np.dtype(*args)
-    # Object arrays would let the pickle smuggle arbitrary Python objects into numpy.
-    if dtype.hasobject:
-        raise CheckpointError("refusing a numpy object dtype")
-    return dtype
+def _check_tensor(storage: Any, offset: Any, size: Any, stride: Any, requires_grad: Any, hooks: Any) -> None:
+    if not (isinstance(storage, torch.storage.TypedStorage) and type(offset) is int and offset >= 0):
+        raise _refuse_args("a tensor", (storage, offset))
+    if not (_ints(size) and _ints(stride) and len(size) == len(stride) and type(requires_grad) is bool):
+        raise _refuse_args("a tensor", (size, stride, requires_grad))
+    # Stride 0 would let a few bytes of storage pose as a tensor of any size, which the first
+    # .float() or copy materialises.
+    if math.prod(size) * torch._utils._element_size(storage.dtype) > MAX_TENSOR_BYTES:
+        raise CheckpointError(f"refusing a tensor of shape {_short(size)} (limit {MAX_TENSOR_BYTES} bytes)")
+    # torch.save never writes hooks (torch's Note [Don't serialize hooks]); records are not callable.
+    if not (isinstance(hooks, dict) and not hooks):
+        raise _refuse_args("tensor backward hooks", (hooks,))
 
 
-def _reconstructor(cls: Any, base: Any, state: Any) -> Any:
-    # copyreg._reconstructor (protocol < 2 objects): only ever for records, never a real class.
-    if isinstance(cls, type) and issubclass(cls, ForeignObject):
-        return cls._from_newobj(())
-    raise CheckpointError(f"refusing copyreg._reconstructor for {cls!r}")
+def _rebuild_tensor_v2(
+    storage: Any, offset: Any, size: Any, stride: Any, requires_grad: Any, hooks: Any, metadata: Any = None
+) -> torch.Tensor:
+    _check_tensor(storage, offset, size, stride, requires_grad, hooks)
+    if metadata is not None and not (isinstance(metadata, dict) and len(metadata) <= 8):
+        raise _refuse_args("tensor metadata", (metadata,))
+    return torch._utils._rebuild_tensor_v2(storage, offset, size, stride, requires_grad, hooks, metadata)
 
 
-def _numpy_multiarray(name: str) -> Any:
-    core = getattr(np, "_core", None) or np.core
-    return getattr(core.multiarray, name)
+def _rebuild_parameter(data: Any, requires_grad: Any, hooks: Any) -> nn.Parameter:
+    if not (isinstance(data, torch.Tensor) and type(requires_grad) is bool and isinstance(hooks, dict)):
+        raise _refuse_args("torch._utils._rebuild_parameter", (data, requires_grad, hooks))
+    if hooks:
+        raise _refuse_args("tensor backward hooks", (hooks,))
+    return torch._utils._rebuild_parameter(data, requires_grad, hooks)
 
 
-# Exactly the callables and types a torch/numpy weight file needs; looked up lazily in case a
-# name is missing from this torch or numpy version.
-_ALLOWED_GLOBALS: dict[tuple[str, str], Callable[[], Any]] = {
-    ("torch._utils", "_rebuild_tensor_v2"): lambda: torch._utils._rebuild_tensor_v2,
-    ("torch._utils", "_rebuild_tensor"): lambda: torch._utils._rebuild_tensor,
-    ("torch._utils", "_rebuild_parameter"): lambda: torch._utils._rebuild_parameter,
-    ("torch", "Size"): lambda: torch.Size,
-    ("collections", "OrderedDict"): lambda: collections.OrderedDict,
-    ("numpy.core.multiarray", "_reconstruct"): lambda: _numpy_multiarray("_reconstruct"),
-    ("numpy._core.multiarray", "_reconstruct"): lambda: _numpy_multiarray("_reconstruct"),
-    ("numpy.core.multiarray", "scalar"): lambda: _numpy_multiarray("scalar"),
-    ("numpy._core.multiarray", "scalar"): lambda: _numpy_multiarray("scalar"),
-    ("numpy", "ndarray"): lambda: np.ndarray,
-    ("numpy", "dtype"): lambda: _safe_dtype,
-    ("_codecs", "encode"): lambda: _latin1_encode,
-    ("copyreg", "_reconstructor"): lambda: _reconstructor,
-    **{
-        ("builtins", name): (lambda t=t: t)
-        for name, t in {
-            "dict": dict, "list": list, "tuple": tuple, "set": set, "frozenset": frozenset,
-            "bytearray": bytearray, "bytes": bytes, "str": str, "int": int, "float": float,
-            "complex": complex, "bool": bool, "slice": slice,
-        }.items()
-    },
-}  # fmt: skip
-
-# Globals whose mere presence means the file is not a weight file but an exploit: fail loudly
-# rather than record them. (Everything not allowed above is inert anyway; this is for the message.)
-_REFUSED_MODULES = frozenset(
-    {
-        "os", "posix", "nt", "subprocess", "sys", "builtins", "__builtin__", "shutil", "socket",
-        "importlib", "pickle", "_pickle", "marshal", "runpy", "code", "codeop", "ctypes", "types",
-        "operator", "functools", "io", "_io", "pty", "platform", "webbrowser", "multiprocessing",
-        "signal", "threading", "asyncio", "inspect", "pdb", "timeit", "_posixsubprocess", "copyreg",
-        "copy_reg", "_codecs", "codecs", "urllib", "http", "ssl", "tempfile",
-        "pathlib", "glob", "zipimport", "pkgutil", "site", "gc", "weakref", "dill", "cloudpickle",
-    }
-)  # fmt: skip
+def _torch_size(*args: Any) -> torch.Size:
+    dims = args[0] if len(args) == 1 else None
+    if not (type(dims) in (list, tuple) and _ints(tuple(dims[:65]))):
+        raise _refuse_args("torch.Size", args)
+    return torch.Size(dims)
 
 
-def _is_storage_type(module: str, name: str) -> bool:
-    return module == "torch" and name.endswith("Storage") and name.isidentifier()
+def _ordered_dict(*args: Any) -> collections.OrderedDict:
+    # Pickled as OrderedDict() followed by SETITEMS, which check their keys.
+    if args:
+        raise _refuse_args("collections.OrderedDict", args)
+    return collections.OrderedDict()
+
+
+def _hashable_items(what: str, args: tuple) -> tuple | list:
+    if not args:
+        return ()
+    if len(args) != 1 or type(args[0]) not in (list, tuple):
+        raise _refuse_args(what, args)
+    for item in args[0]:
+        _check_key(item)
+    return args[0]
+
+
+def _set(*args: Any) -> set:
+    return set(_hashable_items("builtins.set", args))
+
+
+def _frozenset(*args: Any) -> frozenset:
+    return frozenset(_hashable_items("builtins.frozenset", args))
+
+
+def _bytes(*args: Any) -> bytes:
+    # bytes(n) and bytearray(n) would allocate n bytes from a 5-byte pickle.
+    if args and not (len(args) == 1 and type(args[0]) in (bytes, bytearray)):
+        raise _refuse_args("builtins.bytes", args)
+    return bytes(*args)
+
+
+def _bytearray(*args: Any) -> bytearray:
+    if args and not (len(args) == 1 and type(args[0]) in (bytes, bytearray)):
+        raise _refuse_args("builtins.bytearray", args)
+    return bytearray(*args)
+
+
+def _complex(*args: Any) -> complex:
+    if not (len(args) <= 2 and all(type(a) in (int, float) for a in args)):
+        raise _refuse_args("builtins.complex", args)
+    return complex(*args)
+
+
+def _slice(*args: Any) -> slice:
+    if not (1 <= len(args) <= 3 and all(a is None or type(a) is int for a in args)):
+        raise _refuse_args("builtins.slice", args)
+    return slice(*args)
+
+
+#: Globals a weight file may call (REDUCE), by pickled name.
+_CALLABLE_GLOBALS: dict[tuple[str, str], Callable[..., Any]] = {
+    ("torch._utils", "_rebuild_tensor_v2"): _rebuild_tensor_v2,
+    ("torch._utils", "_rebuild_parameter"): _rebuild_parameter,
+    ("torch", "Size"): _torch_size,
+    ("collections", "OrderedDict"): _ordered_dict,
+    ("numpy.core.multiarray", "_reconstruct"): _np_reconstruct,
+    ("numpy._core.multiarray", "_reconstruct"): _np_reconstruct,
+    ("numpy.core.multiarray", "scalar"): _np_scalar,
+    ("numpy._core.multiarray", "scalar"): _np_scalar,
+    ("numpy", "dtype"): _safe_dtype,
+    ("_codecs", "encode"): _latin1_encode,
+    ("builtins", "set"): _set,
+    ("builtins", "frozenset"): _frozenset,
+    ("builtins", "bytes"): _bytes,
+    ("builtins", "bytearray"): _bytearray,
+    ("builtins", "complex"): _complex,
+    ("builtins", "slice"): _slice,
+}
+_CALLABLE_IDS = frozenset(map(id, _CALLABLE_GLOBALS.values()))
+#: Globals a weight file only passes as arguments (``_reconstruct``'s first), never calls.
+_VALUE_GLOBALS: dict[tuple[str, str], Any] = {("numpy", "ndarray"): np.ndarray}
+
+# Instances BUILD may set state on (ndarray/dtype.__setstate__, the state dict's ``_metadata``).
+_BUILD_TYPES = (collections.OrderedDict, np.ndarray, np.dtype)
+
+
+def _check_key(key: Any) -> None:
+    """Refuse a dict key or set item whose hash (recursive over tuples) would be expensive."""
+    pending, parts = [key], 0
+    while pending:
+        item = pending.pop()
+        if isinstance(item, tuple | frozenset):
+            parts += len(item)
+            if parts > MAX_KEY_ITEMS:
+                raise CheckpointError(f"refusing a dict key or set item of more than {MAX_KEY_ITEMS} parts")
+            pending.extend(item)
+
+
+def _children(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        attrs = getattr(obj, "__dict__", None)  # an OrderedDict's pickled attributes (_metadata)
+        return itertools.chain(obj.keys(), obj.values(), (attrs,) if attrs else ())
+    if isinstance(obj, list | tuple | set | frozenset):
+        return obj
+    if isinstance(obj, ForeignObject):
+        return (obj.foreign_args, obj.foreign_kwargs, obj.foreign_state)
+    return None
+
+
+def _check_structure(root: Any) -> None:
+    """Refuse an unpickled object graph nested deeper than :data:`MAX_DEPTH`, with a container
+    of more than :data:`MAX_CONTAINER_ITEMS` items, or of more than :data:`MAX_EXPANDED_SIZE`
+    objects and characters when shared parts are counted at each use.
+
+    Iterative, and linear in the distinct objects: each one's height and expanded size are
+    memoised by ``id`` (the graph keeps the objects alive). A reference back into the current
+    path (a cycle) is counted once.
+    """
+    done: dict[int, tuple[int, int]] = {}  # id → (height, expanded size)
+    path: list[list] = []  # [object, iterator over its children, height, expanded size]
+    on_path: set[int] = set()
+
+    def enter(obj: Any, children: Any) -> None:
+        if not isinstance(obj, ForeignObject) and len(obj) > MAX_CONTAINER_ITEMS:
+            raise CheckpointError(
+                f"refusing a {type(obj).__name__} of {len(obj)} items (limit {MAX_CONTAINER_ITEMS})"
+            )
+        if len(path) >= MAX_DEPTH:
+            raise CheckpointError(f"refusing objects nested more than {MAX_DEPTH} deep")
+        path.append([obj, iter(children), 0, 1])
+        on_path.add(id(obj))
+
+    children = _children(root)
+    if children is None:
+        return
+    enter(root, children)
+    while path:
+        top = path[-1]
+        for child in top[1]:
+            known = done.get(id(child))
+            if known is None and id(child) not in on_path:
+                grandchildren = _children(child)
+                if grandchildren is not None:
+                    enter(child, grandchildren)
+                    break
+                known = (0, 1 + len(child) if isinstance(child, str | bytes | bytearray) else 1)
+            if known is not None:
+                if len(path) + known[0] > MAX_DEPTH:
+                    raise CheckpointError(f"refusing objects nested more than {MAX_DEPTH} deep")
+                top[2], top[3] = max(top[2], known[0] + 1), top[3] + known[1]
+        else:
+            path.pop()
+            on_path.discard(id(top[0]))
+            if top[3] > MAX_EXPANDED_SIZE:
+                raise CheckpointError(
+                    f"refusing objects that expand to more than {MAX_EXPANDED_SIZE} parts "
+                    "(shared parts counted at each use)"
+                )
+            done[id(top[0])] = (top[2], top[3])
+            if path:
+                path[-1][2] = max(path[-1][2], top[2] + 1)
+                path[-1][3] += top[3]
 
 
 class SafeUnpickler(pickle._Unpickler):
     """A pickle reader that never imports a module nor calls anything outside a short whitelist.
 
-    ``find_class`` returns a whitelisted tensor/array/container builder, a fresh
-    :class:`ForeignObject` subclass for unknown globals, or raises :class:`CheckpointError` for
-    globals of system modules. The opcodes that call or mutate objects (REDUCE, NEWOBJ, BUILD, …)
-    re-check their target, so a payload cannot reach a callable by any other route.
+    ``find_class`` returns a whitelisted tensor/array/container builder (each checking its
+    arguments), a fresh :class:`ForeignObject` subclass for unknown globals, or raises
+    :class:`CheckpointError` for other globals of the standard library. The opcodes that call or
+    mutate objects (REDUCE, NEWOBJ, BUILD, APPENDS, SETITEMS, …) re-check their target, so a
+    payload cannot reach a callable by any other route; dict keys and set items are checked
+    before they are hashed, persistent ids (torch's storages) before torch allocates them, and
+    the result against the depth, size and expansion limits before it is returned. A pickle
+    longer than :data:`MAX_PICKLE_OPS` opcodes is refused.
 
     It is the pure-Python unpickler (``pickle._Unpickler``) because its opcode table can be
     overridden; the checkpoints are small enough that speed does not matter.
+
+    Not ``torch.load(weights_only=True)`` with ``torch.serialization.safe_globals`` stand-ins:
+    torch's restricted unpickler admits a global only by its exact name, so each foreign class of
+    the release (a dozen from ``policy_gradients``, old ``gym`` and numpy's RandomState) would
+    need a hand-written stand-in, and any other aborts the load instead of becoming an inert
+    record (which ``test_unknown_globals_are_recorded_never_called`` asks for); its refusals
+    format the offending object whole (``f"... but got {cls}"``), the exponential repr of a
+    memo-shared structure this module guards against; and it caps neither nesting nor sizes, so
+    every limit here would be needed on top of it.
     """
 
     dispatch: ClassVar[dict] = dict(pickle._Unpickler.dispatch)
@@ -183,13 +494,20 @@ class SafeUnpickler(pickle._Unpickler):
     def __init__(self, file: Any, **kwargs: Any):
         super().__init__(file, **kwargs)
         self._foreign_classes: dict[tuple[str, str], type[ForeignObject]] = {}
-        self._allowed_ids: set[int] = set()
+        self._ops = 0
+        self._storage_keys: set[str] = set()
+        self._storage_bytes = 0
+
+    def load(self) -> Any:
+        result = super().load()
+        _check_structure(result)
+        return result
 
     # -- globals -----------------------------------------------------------------------------
 
     def find_class(self, module: str, name: str) -> Any:
-        if not isinstance(module, str) or not isinstance(name, str):
-            raise CheckpointError(f"malformed global {module!r}.{name!r}")
+        if type(module) is not str or type(name) is not str:
+            raise CheckpointError(f"malformed global {_short(module)}.{_short(name)}")
         if self.proto < 3 and self.fix_imports:
             # Python-2 names (__builtin__, copy_reg) as pickle itself would map them.
             if (module, name) in _compat_pickle.NAME_MAPPING:
@@ -197,16 +515,17 @@ class SafeUnpickler(pickle._Unpickler):
             elif module in _compat_pickle.IMPORT_MAPPING:
                 module = _compat_pickle.IMPORT_MAPPING[module]
         key = (module, name)
-        if key in _ALLOWED_GLOBALS:
-            obj = _ALLOWED_GLOBALS[key]()
-        elif _is_storage_type(module, name):
-            obj = torch.serialization.StorageType(name)
-        elif module.split(".")[0] in _REFUSED_MODULES:
-            raise CheckpointError(f"refusing to load global {module}.{name} (not a tensor/array/container)")
-        else:
-            return self._foreign_class(module, name)
-        self._allowed_ids.add(id(obj))
-        return obj
+        if key in _CALLABLE_GLOBALS:
+            return _CALLABLE_GLOBALS[key]
+        if key in _VALUE_GLOBALS:
+            return _VALUE_GLOBALS[key]
+        # Everything else would be an inert record anyway; a standard-library global (os.system,
+        # builtins.getattr, subprocess.call, …) is refused so that an exploit fails loudly.
+        if module.partition(".")[0] in sys.stdlib_module_names:
+            raise CheckpointError(
+                f"refusing to load global {_clip(module)}.{_clip(name)} (not a tensor/array/container)"
+            )
+        return self._foreign_class(module, name)
 
     def _foreign_class(self, module: str, name: str) -> type[ForeignObject]:
         key = (module, name)
@@ -216,15 +535,9 @@ class SafeUnpickler(pickle._Unpickler):
             self._foreign_classes[key] = cls
         return self._foreign_classes[key]
 
-    def _is_foreign_class(self, obj: Any) -> bool:
-        return isinstance(obj, type) and obj in self._foreign_classes.values()
-
-    def _check_callable(self, func: Any, opcode: str) -> None:
-        if self._is_foreign_class(func) or id(func) in self._allowed_ids:
-            return
-        raise CheckpointError(
-            f"refusing {opcode} on {func!r}, which the checkpoint did not get from the whitelist"
-        )
+    @staticmethod
+    def _is_foreign_class(obj: Any) -> bool:
+        return isinstance(obj, type) and issubclass(obj, ForeignObject)
 
     # -- opcodes that call or mutate ----------------------------------------------------------
 
@@ -232,13 +545,16 @@ class SafeUnpickler(pickle._Unpickler):
         stack = self.stack
         args = stack.pop()
         func = stack[-1]
-        self._check_callable(func, "REDUCE")
         if not isinstance(args, tuple):
             raise CheckpointError("REDUCE arguments are not a tuple")
         if self._is_foreign_class(func):
             stack[-1] = func._from_newobj(args)
-        else:
+        elif id(func) in _CALLABLE_IDS:
             stack[-1] = func(*args)
+        else:
+            raise CheckpointError(
+                f"refusing REDUCE on {_short(func)}, which the checkpoint did not get from the whitelist"
+            )
 
     dispatch[pickle.REDUCE[0]] = load_reduce
 
@@ -258,40 +574,169 @@ class SafeUnpickler(pickle._Unpickler):
     dispatch[pickle.NEWOBJ_EX[0]] = load_newobj_ex
 
     def _new(self, cls: Any, args: Any, kwargs: Any, opcode: str) -> Any:
-        if self._is_foreign_class(cls):
-            return cls._from_newobj(tuple(args), kwargs)
-        if isinstance(cls, type) and id(cls) in self._allowed_ids and cls in _NEWOBJ_TYPES:
-            return cls.__new__(cls, *args, **(kwargs or {}))
-        raise CheckpointError(f"refusing {opcode} on {cls!r}")
+        # Only records are allocated: weight files pickle no instance of a real class this way.
+        if not self._is_foreign_class(cls):
+            raise CheckpointError(f"refusing {opcode} on {_short(cls)}")
+        if type(args) not in (tuple, list) or not (kwargs is None or type(kwargs) is dict):
+            raise CheckpointError(f"refusing {opcode} arguments {_short((args, kwargs))}")
+        return cls._from_newobj(tuple(args), kwargs)
 
     def _instantiate(self, klass: Any, args: Any) -> None:
         # INST / OBJ (protocol 0/1): treated like NEWOBJ, never calling a real __init__.
-        self.append(self._new(klass, tuple(args), None, "INST/OBJ"))
+        self.append(self._new(klass, args, None, "INST/OBJ"))
 
     def load_build(self) -> None:
         state = self.stack.pop()
         inst = self.stack[-1]
         if isinstance(inst, ForeignObject):
             inst.__setstate__(state)
-        elif isinstance(inst, _BUILD_TYPES) and not isinstance(inst, type):
-            parts = state if isinstance(state, tuple) and len(state) == 2 else (state,)
-            # Weight files never set dunders; a "__class__" or "__reduce__" here is an attempt to rewire.
-            if any(isinstance(p, dict) and any(str(k).startswith("__") for k in p) for p in parts):
-                raise CheckpointError(f"refusing to set dunder attributes on {type(inst).__name__}")
-            self.stack.append(state)
-            pickle._Unpickler.load_build(self)
-        else:
+            return
+        if not isinstance(inst, _BUILD_TYPES):
             # Setting state on anything else (a whitelisted function or type) could rewire it.
-            raise CheckpointError(f"refusing to set state on {type(inst).__name__}")
+            raise CheckpointError(f"refusing to set state on {_clip(type(inst).__name__)}")
+        parts = state if isinstance(state, tuple) and len(state) == 2 else (state,)
+        # Weight files set only attributes of their own (a state dict's _metadata); a "__class__",
+        # or an "items" that our code would then call, is an attempt to rewire.
+        for attribute in itertools.chain.from_iterable(p for p in parts if isinstance(p, dict)):
+            if not isinstance(attribute, str) or hasattr(type(inst), attribute):
+                raise CheckpointError(
+                    f"refusing to set {_short(attribute)} on {type(inst).__name__}, "
+                    "a dunder or method of its type"
+                )
+        self.stack.append(state)
+        pickle._Unpickler.load_build(self)
+        if isinstance(inst, np.ndarray):
+            _check_array(inst)
+        elif isinstance(inst, np.dtype):
+            _check_dtype(inst)
 
     dispatch[pickle.BUILD[0]] = load_build
 
+    # Containers: only real lists, dicts and sets grow (pickle's own versions call whatever
+    # ``append``/``extend``/``__setitem__`` the target has, a record's state included), and every
+    # key is checked before it is hashed.
 
-# Types NEWOBJ may allocate, and the instances BUILD may set state on (ndarray/dtype.__setstate__,
-# the state dict's ``_metadata``, a tensor's python attributes).
-_NEWOBJ_TYPES = (collections.OrderedDict, dict, list, set, frozenset, tuple, bytearray, bytes, str, int,
-                 float, complex)  # fmt: skip
-_BUILD_TYPES = (collections.OrderedDict, dict, list, np.ndarray, np.dtype, np.generic, torch.Tensor)
+    def _target(self, kind: type | tuple[type, ...], opcode: str) -> Any:
+        target = self.stack[-1]
+        if not isinstance(target, kind) or isinstance(target, type):
+            raise CheckpointError(f"refusing {opcode} on {_clip(type(target).__name__)}")
+        return target
+
+    def load_append(self) -> None:
+        value = self.stack.pop()
+        self._target(list, "APPEND").append(value)
+
+    dispatch[pickle.APPEND[0]] = load_append
+
+    def load_appends(self) -> None:
+        items = self.pop_mark()
+        self._target(list, "APPENDS").extend(items)
+
+    dispatch[pickle.APPENDS[0]] = load_appends
+
+    def load_setitem(self) -> None:
+        value = self.stack.pop()
+        key = self.stack.pop()
+        _check_key(key)
+        self._target(dict, "SETITEM")[key] = value
+
+    dispatch[pickle.SETITEM[0]] = load_setitem
+
+    def load_setitems(self) -> None:
+        items = self.pop_mark()
+        target = self._target(dict, "SETITEMS")
+        for i in range(0, len(items), 2):
+            _check_key(items[i])
+            target[items[i]] = items[i + 1]
+
+    dispatch[pickle.SETITEMS[0]] = load_setitems
+
+    def load_dict(self) -> None:
+        items = self.pop_mark()
+        for key in items[::2]:
+            _check_key(key)
+        self.append({items[i]: items[i + 1] for i in range(0, len(items), 2)})
+
+    dispatch[pickle.DICT[0]] = load_dict
+
+    def load_additems(self) -> None:
+        items = self.pop_mark()
+        for item in items:
+            _check_key(item)
+        self._target(set, "ADDITEMS").update(items)
+
+    dispatch[pickle.ADDITEMS[0]] = load_additems
+
+    def load_frozenset(self) -> None:
+        items = self.pop_mark()
+        for item in items:
+            _check_key(item)
+        self.append(frozenset(items))
+
+    dispatch[pickle.FROZENSET[0]] = load_frozenset
+
+    # -- persistent ids: torch's storages -----------------------------------------------------
+
+    def load_persid(self) -> None:
+        raise CheckpointError("refusing a protocol-0 persistent id (torch.save writes binary ones)")
+
+    dispatch[pickle.PERSID[0]] = load_persid
+
+    def load_binpersid(self) -> None:
+        self._check_storage_id(self.stack[-1])
+        pickle._Unpickler.load_binpersid(self)
+
+    dispatch[pickle.BINPERSID[0]] = load_binpersid
+
+    def _check_storage_id(self, pid: Any) -> None:
+        # ("storage", FloatStorage, key, location, numel) in a zip checkpoint, with a sixth entry
+        # (None or a view's (key, offset, size)) in a legacy one, whose reader allocates numel
+        # elements before it reads them. torch's other ids (legacy "module" records) make it
+        # inspect source code and may write a patch file: refused.
+        if not (type(pid) is tuple and len(pid) in (5, 6) and type(pid[0]) in (str, bytes)):
+            raise CheckpointError(f"refusing persistent id {_short(pid)}")
+        kind, storage_type, key, location, numel = pid[:5]
+        if not (
+            kind in ("storage", b"storage")
+            and isinstance(storage_type, torch.serialization.StorageType)
+            and type(key) is str
+            and len(key) <= 64
+            and type(location) in (str, bytes)
+            and len(location) <= 64
+            and type(numel) is int
+            and numel >= 0
+        ):
+            raise CheckpointError(f"refusing persistent id {_short(pid)}")
+        view = pid[5] if len(pid) == 6 else None
+        if view is not None and not (
+            type(view) is tuple
+            and len(view) == 3
+            and type(view[0]) is str
+            and _ints(view[1:])
+            and 0 <= view[1] <= view[1] + view[2] <= numel
+        ):
+            raise CheckpointError(f"refusing persistent id {_short(pid)}")
+        nbytes = numel * torch._utils._element_size(storage_type.dtype)
+        if nbytes > MAX_TENSOR_BYTES:
+            raise CheckpointError(f"refusing a storage of {nbytes} bytes (limit {MAX_TENSOR_BYTES})")
+        if key not in self._storage_keys:
+            self._storage_keys.add(key)
+            self._storage_bytes += nbytes
+            if self._storage_bytes > MAX_ZIP_TOTAL_BYTES:
+                raise CheckpointError(f"refusing storages of more than {MAX_ZIP_TOTAL_BYTES} bytes in all")
+
+
+def _budgeted(op: Callable[[SafeUnpickler], None]) -> Callable[[SafeUnpickler], None]:
+    def counted(self: SafeUnpickler) -> None:
+        self._ops += 1
+        if self._ops > MAX_PICKLE_OPS:
+            raise CheckpointError(f"refusing a pickle of more than {MAX_PICKLE_OPS} opcodes")
+        op(self)
+
+    return counted
+
+
+SafeUnpickler.dispatch = {code: _budgeted(op) for code, op in SafeUnpickler.dispatch.items()}
 
 
 def _safe_load(file: Any, **kwargs: Any) -> Any:
@@ -313,34 +758,151 @@ safe_pickle = types.SimpleNamespace(
 )
 
 
-def safe_torch_load(path: str | Path) -> Any:
-    """``torch.load`` of an untrusted checkpoint through :class:`SafeUnpickler`, on the CPU.
+# ---------------------------------------------------------------------------------------------
+# Files
+# ---------------------------------------------------------------------------------------------
 
-    Raises:
-        CheckpointError: missing, unreadable, TorchScript, or containing refused globals.
-    """
-    path = Path(path)
+
+def _read_checkpoint(path: Path) -> bytes:
     if not path.is_file():
         raise CheckpointError(f"checkpoint not found: {path}")
-    if zipfile.is_zipfile(path):
-        try:
-            with zipfile.ZipFile(path) as z:
-                names = z.namelist()
-        except (zipfile.BadZipFile, OSError) as err:
-            raise CheckpointError(f"{path} is a corrupt zip archive: {err}") from None
-        if not any(n.endswith("/data.pkl") or n == "data.pkl" for n in names):
-            raise CheckpointError(f"{path} is a zip archive but not a torch.save checkpoint (no data.pkl)")
-        # torch.load would hand a TorchScript archive to torch.jit.load, which runs its code.
-        if any(n.endswith("constants.pkl") or "/code/" in n for n in names):
-            raise CheckpointError(f"{path} is a TorchScript archive, not a torch.save checkpoint")
+    too_big = f"{path} is larger than {MAX_FILE_BYTES} bytes, far more than any released checkpoint"
     try:
-        return torch.load(path, map_location="cpu", pickle_module=safe_pickle, weights_only=False, mmap=False)
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise CheckpointError(too_big)
+        with path.open("rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)  # the file may have grown since stat
+    except OSError as err:
+        raise CheckpointError(f"{path} is unreadable: {_describe(err)}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise CheckpointError(too_big)
+    return data
+
+
+def _repacked_zip(data: bytes, path: Path) -> io.BytesIO:
+    """A torch.save zip archive's members, checked against the size limits and re-packed stored
+    (uncompressed): torch's own C++ zip reader then sees exactly the bytes checked here."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            members = archive.infolist()
+            if len(members) > MAX_ZIP_MEMBERS:
+                raise CheckpointError(f"{path} has {len(members)} zip members (limit {MAX_ZIP_MEMBERS})")
+            names = [m.filename for m in members]
+            if len(set(names)) != len(names):
+                raise CheckpointError(f"{path} has zip members of the same name")
+            for m in members:
+                if m.file_size > MAX_ZIP_MEMBER_BYTES:
+                    raise CheckpointError(
+                        f"{path}: zip member {_short(m.filename)} declares {m.file_size} uncompressed bytes "
+                        f"(limit {MAX_ZIP_MEMBER_BYTES})"
+                    )
+            total = sum(m.file_size for m in members)
+            if total > MAX_ZIP_TOTAL_BYTES:
+                raise CheckpointError(
+                    f"{path}: its zip members declare {total} uncompressed bytes in all "
+                    f"(limit {MAX_ZIP_TOTAL_BYTES})"
+                )
+            if not any(n.endswith("/data.pkl") or n == "data.pkl" for n in names):
+                raise CheckpointError(
+                    f"{path} is a zip archive but not a torch.save checkpoint (no data.pkl)"
+                )
+            # torch.load would hand a TorchScript archive to torch.jit.load, which runs its code.
+            if any(n.endswith("constants.pkl") or "/code/" in n for n in names):
+                raise CheckpointError(f"{path} is a TorchScript archive, not a torch.save checkpoint")
+            repacked = io.BytesIO()
+            with zipfile.ZipFile(repacked, "w", zipfile.ZIP_STORED) as out:
+                for m in members:
+                    # A bounded read: zipfile cuts a member at its declared size (then checks the
+                    # CRC), but only after inflating as much as was asked for, all of it by default.
+                    with archive.open(m) as member:
+                        content = member.read(m.file_size + 1)
+                    if len(content) != m.file_size:
+                        raise CheckpointError(
+                            f"{path}: zip member {_short(m.filename)} decompresses to other than the "
+                            f"{m.file_size} bytes its header declares"
+                        )
+                    out.writestr(m.filename, content)
+    except CheckpointError:
+        raise
+    except Exception as err:  # BadZipFile, a bad CRC, zlib.error, an unknown method or encryption
+        raise CheckpointError(f"{path} is a corrupt zip archive: {_describe(err)}") from None
+    repacked.seek(0)
+    return repacked
+
+
+def _load_checkpoint(data: bytes, path: Path) -> Any:
+    # torch.load takes a file as a zip archive iff it starts with a local file header; so do we.
+    buffer = _repacked_zip(data, path) if data[:4] == b"PK\x03\x04" else io.BytesIO(data)
+    try:
+        # A buffer, not the path: torch reads exactly what was checked, and never takes its
+        # tar-archive route (only tried for real files), which allocates sizes read from the file.
+        return torch.load(buffer, map_location="cpu", pickle_module=safe_pickle, weights_only=False)
     except CheckpointError as err:
         raise CheckpointError(f"{path}: {err}") from None
     except Exception as err:  # any failure to parse untrusted bytes means "unreadable"
         raise CheckpointError(
-            f"{path} is not a readable torch checkpoint (truncated or corrupt?): {type(err).__name__}: {err}"
+            f"{path} is not a readable torch checkpoint (truncated or corrupt?): {_describe(err)}"
         ) from None
+
+
+def safe_torch_load(path: str | Path) -> Any:
+    """``torch.load`` of an untrusted checkpoint through :class:`SafeUnpickler`, on the CPU.
+
+    Raises:
+        CheckpointError: missing, unreadable, TorchScript, containing refused globals, or over
+            one of the ``MAX_*`` limits.
+    """
+    path = Path(path)
+    return _load_checkpoint(_read_checkpoint(path), path)
+
+
+@functools.cache
+def _release_checksums() -> dict[str, str]:
+    try:
+        lines = RELEASE_CHECKSUMS.read_text().splitlines()
+    except OSError as err:
+        raise CheckpointError(f"the released files' checksums are missing: {_describe(err)}") from None
+    sums = {}
+    for number, line in enumerate(lines, 1):
+        digest, _, name = line.partition(" ")
+        name = name[1:] if name[:1] in (" ", "*") else name  # sha256sum's text or binary mode
+        if len(digest) != 64 or not name:
+            raise CheckpointError(f"{RELEASE_CHECKSUMS}:{number} is not a sha256sum line")
+        sums[name] = digest.lower()
+    return sums
+
+
+def _check_release(path: Path, data: bytes, allow_unlisted: bool) -> str:
+    digest = hashlib.sha256(data).hexdigest()
+    absolute = Path(os.path.abspath(path))
+    name = f"{absolute.parent.name}/{absolute.name}"
+    expected = _release_checksums().get(name)
+    if expected is None:
+        if not allow_unlisted:
+            raise CheckpointError(
+                f"{path} is not a released ATLA file ({name} is not in {RELEASE_CHECKSUMS})"
+            )
+    elif digest != expected:
+        raise CheckpointError(
+            f"{path} is not the released {name}: its sha256 is {digest}, the release's is {expected} "
+            f"({RELEASE_CHECKSUMS.name}); the copy is corrupt or was modified"
+        )
+    return digest
+
+
+def verify_release_file(path: str | Path, *, allow_unlisted: bool = False) -> str:
+    """The sha256 of ``path``, checked against ``references/atla_release.sha256``.
+
+    A file is *listed* when its last two path components (``<PPO|SAPPO>/<file name>``, e.g.
+    ``PPO/attack-ppo-hopper.model``, taken from the path as given, made absolute) name an entry of
+    the list: then its hash must match. Any other file is refused unless ``allow_unlisted``.
+
+    Raises:
+        CheckpointError: the file is missing, too large, listed with another hash, or unlisted
+            without ``allow_unlisted``; the message names the file, the expected and the actual hash.
+    """
+    path = Path(path)
+    return _check_release(path, _read_checkpoint(path), allow_unlisted)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -373,7 +935,9 @@ class AtlaMLP(nn.Module):
     def from_state_dict(cls, state: Any, where: str) -> AtlaMLP:
         """Build from one of their policy state dicts; ``where`` names it in errors."""
         if not isinstance(state, Mapping) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-            raise CheckpointError(f"{where} is not a state dict of tensors (got {type(state).__name__})")
+            raise CheckpointError(
+                f"{where} is not a state dict of tensors (got {_clip(type(state).__name__)})"
+            )
         hidden: list[int] = []
         in_dim = None
         try:
@@ -389,7 +953,8 @@ class AtlaMLP(nn.Module):
             net.load_state_dict({k: v.float() for k, v in state.items()}, strict=True)
         except (KeyError, IndexError, RuntimeError) as err:
             raise CheckpointError(
-                f"{where} is not an ATLA PPO policy (affine_layers.*, final_mean, log_stdev): {err}"
+                f"{where} is not an ATLA PPO policy (affine_layers.*, final_mean, log_stdev): "
+                + _describe(err)
             ) from None
         return net.eval()
 
@@ -399,11 +964,23 @@ class AtlaMLP(nn.Module):
 # ---------------------------------------------------------------------------------------------
 
 
-def read_atla_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The top-level dict of an ATLA PPO checkpoint, read safely; at least ``policy_model``, ``envs``."""
-    ckpt = safe_torch_load(path)
+def read_atla_checkpoint(path: str | Path, *, allow_unlisted: bool = True) -> dict[str, Any]:
+    """The top-level dict of an ATLA PPO checkpoint, read safely; at least ``policy_model``, ``envs``.
+
+    The bytes read are first checked as by :func:`verify_release_file`: a file named like a
+    released one (``.../PPO/attack-ppo-hopper.model``) must be that file byte for byte; any other
+    (a synthetic checkpoint, another run of their code) is read unless ``allow_unlisted=False``.
+    """
+    path = Path(path)
+    data = _read_checkpoint(path)
+    _check_release(path, data, allow_unlisted)
+    ckpt = _load_checkpoint(data, path)
     if not isinstance(ckpt, dict) or "policy_model" not in ckpt or "envs" not in ckpt:
-        found = sorted(map(str, ckpt)) if isinstance(ckpt, dict) else type(ckpt).__name__
+        if isinstance(ckpt, dict):
+            keys = sorted(map(_short, ckpt))
+            found = "[" + ", ".join(keys[:20]) + (f", … ({len(keys)} keys)]" if len(keys) > 20 else "]")
+        else:
+            found = _clip(type(ckpt).__name__)
         raise CheckpointError(
             f"{path} is not an ATLA PPO checkpoint (needs policy_model and envs, found {found})"
         )
@@ -424,13 +1001,17 @@ def atla_normalizer(envs: Any, where: str) -> ObsNormalizer:
     try:
         n, mean, s = int(rs._n), np.asarray(rs._M, dtype=np.float64), np.asarray(rs._S, dtype=np.float64)
     except (AttributeError, TypeError, ValueError) as err:
-        raise CheckpointError(f"{where}: the state filter's running statistic is unreadable: {err}") from None
+        raise CheckpointError(
+            f"{where}: the state filter's running statistic is unreadable: {_describe(err)}"
+        ) from None
     if n < 1 or mean.ndim != 1 or s.shape != mean.shape:
         raise CheckpointError(f"{where}: bad running statistic (_n={n}, _M {mean.shape}, _S {s.shape})")
     prev = zfilter.foreign_dict().get("prev_filter")
     # A chain of filters (e.g. a reward or clip filter before this one) is not one affine map.
     if prev is not None and getattr(prev, "foreign_name", None) != "Identity":
-        raise CheckpointError(f"{where}: the state filter is chained after {prev!r}, which is not supported")
+        raise CheckpointError(
+            f"{where}: the state filter is chained after {_short(prev)}, which is not supported"
+        )
     d = zfilter.foreign_dict()
     if not (d.get("center", True) and d.get("scale", True)):
         raise CheckpointError(f"{where}: only centring and scaling state filters are supported")
@@ -472,21 +1053,24 @@ def _victim_from(ckpt: dict[str, Any], path: Path, task: str) -> Victim:
     return Victim(normalizer, actor, space.low, space.high)
 
 
-def load_atla_victim(path: str | Path, task: str) -> Victim:
+def load_atla_victim(path: str | Path, task: str, *, allow_unlisted: bool = True) -> Victim:
     """A released ATLA PPO victim (``model-ppo-*.model``) as a :class:`Victim` of ``task``.
 
     The action is the policy mean, clipped to the task's action box; observations are normalized
-    with the checkpoint's frozen state filter.
+    with the checkpoint's frozen state filter. A released file is checked against its sha256,
+    and an unlisted one refused if ``allow_unlisted`` is false (:func:`read_atla_checkpoint`).
 
     Raises:
-        CheckpointError: the file is missing, unreadable, unsafe, not an ATLA PPO checkpoint, or
-            does not fit ``task``.
+        CheckpointError: the file is missing, unreadable, unsafe, over a ``MAX_*`` limit, not the
+            released file its name says, not an ATLA PPO checkpoint, or does not fit ``task``.
     """
     path = Path(path)
-    return _victim_from(read_atla_checkpoint(path), path, task)
+    return _victim_from(read_atla_checkpoint(path, allow_unlisted=allow_unlisted), path, task)
 
 
-def load_atla_attack(path: str | Path, task: str, epsilon: float) -> tuple[Victim, OptimalAttack]:
+def load_atla_attack(
+    path: str | Path, task: str, epsilon: float, *, allow_unlisted: bool = True
+) -> tuple[Victim, OptimalAttack]:
     """A released ATLA attack (``attack-ppo-*.model``): the victim it was trained against, and it.
 
     The victim is the one embedded in the attack file (its ``policy_model`` and ``envs``), which
@@ -499,7 +1083,7 @@ def load_atla_attack(path: str | Path, task: str, epsilon: float) -> tuple[Victi
     path = Path(path)
     if not np.isfinite(epsilon) or epsilon <= 0:
         raise CheckpointError(f"{path}: epsilon must be a positive number, got {epsilon}")
-    ckpt = read_atla_checkpoint(path)
+    ckpt = read_atla_checkpoint(path, allow_unlisted=allow_unlisted)
     if "adversary_policy_model" not in ckpt:
         raise CheckpointError(
             f"{path} is a victim checkpoint, not an ATLA attack (no adversary_policy_model)"

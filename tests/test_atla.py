@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import builtins
+import hashlib
+import io
+import json
 import os
 import pickle
+import shutil
+import struct
 import subprocess
 import sys
+import time
 import types
 import zipfile
+import zlib
 from collections import OrderedDict
 from pathlib import Path
 
@@ -16,6 +23,7 @@ import numpy as np
 import pytest
 import torch
 
+from ssmdp import atla
 from ssmdp.atla import (
     ForeignObject,
     load_atla_attack,
@@ -240,6 +248,10 @@ def test_state_cannot_be_set_on_whitelisted_callables():
     payload = b"\x80\x02ccollections\nOrderedDict\n)RN}X\t\x00\x00\x00__class__K\x01s\x86b."
     with pytest.raises(CheckpointError, match="dunder"):
         safe_pickle.loads(payload)
+    # OrderedDict(), then BUILD {'items': 1}: an attribute that shadows the method our code calls.
+    payload = b"\x80\x02ccollections\nOrderedDict\n)R}X\x05\x00\x00\x00itemsK\x01sb."
+    with pytest.raises(CheckpointError, match="'items' on OrderedDict"):
+        safe_pickle.loads(payload)
 
 
 def test_getattr_gadget_is_refused():
@@ -310,6 +322,228 @@ def test_ant_explains_the_111_dims(tmp_path, fake_module):
 
 
 # ---------------------------------------------------------------------------------------------
+# Hostile input: refused within bounded time, memory and stack
+# ---------------------------------------------------------------------------------------------
+
+
+def _torch_zip(data_pkl: bytes, path: Path) -> Path:
+    """A torch.save zip archive whose data.pkl is ``data_pkl``."""
+    saved = io.BytesIO()
+    torch.save({}, saved)
+    with zipfile.ZipFile(saved) as src, zipfile.ZipFile(path, "w") as dst:
+        for info in src.infolist():
+            dst.writestr(info.filename, data_pkl if info.filename.endswith("data.pkl") else src.read(info))
+    return path
+
+
+def _hand_made_zip(path: Path, members: list[tuple[str, bytes, int, int]]) -> Path:
+    """A zip archive of deflated ``(name, deflate stream, crc, declared size)`` members, whatever
+    they really decompress to."""
+    body, directory = bytearray(), bytearray()
+    for name, stream, crc, size in members:
+        offset, encoded = len(body), name.encode()
+        body += struct.pack(
+            "<IHHHHHIIIHH", 0x04034B50, 20, 0, 8, 0, 0, crc, len(stream), size, len(encoded), 0
+        )
+        body += encoded + stream
+        directory += struct.pack(
+            "<IHHHHHHIIIHHHHHII", 0x02014B50, 20, 20, 0, 8, 0, 0, crc, len(stream), size, len(encoded),
+            0, 0, 0, 0, 0, offset,
+        )  # fmt: skip
+        directory += encoded
+    end = struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, len(members), len(members), len(directory), len(body), 0)
+    path.write_bytes(bytes(body + directory + end))
+    return path
+
+
+def _deflated_zeros(mib: int) -> tuple[bytes, int]:
+    """A deflate stream of ``mib`` MiB of zeros (~1 kB each: one fully flushed compressed MiB,
+    repeated) and their CRC-32."""
+    zeros = bytes(1 << 20)
+    compressor = zlib.compressobj(9, zlib.DEFLATED, -15)
+    block = compressor.compress(zeros) + compressor.flush(zlib.Z_FULL_FLUSH)
+    stream = block * mib + compressor.flush(zlib.Z_FINISH)
+    crc = 0
+    for _ in range(mib):
+        crc = zlib.crc32(zeros, crc)
+    return stream, crc
+
+
+BOMB_MIB = 512
+
+
+def _deflated(content: bytes) -> tuple[bytes, int, int]:
+    compressor = zlib.compressobj(9, zlib.DEFLATED, -15)
+    return compressor.compress(content) + compressor.flush(), zlib.crc32(content), len(content)
+
+
+def _zip_bomb(path: Path, kind: str) -> Path:
+    # The records torch checks before it reads data.pkl, so that the bomb goes off in its reader.
+    records = [("archive/version", *_deflated(b"3\n")), ("archive/byteorder", *_deflated(b"little"))]
+    if kind == "one member":  # data.pkl decompresses to 512 MiB, and says so
+        stream, crc = _deflated_zeros(BOMB_MIB)
+        return _hand_made_zip(path, [*records, ("archive/data.pkl", stream, crc, BOMB_MIB << 20)])
+    if kind == "many members":  # each within the per-member cap, 128 MiB in all
+        stream, crc = _deflated_zeros(atla.MAX_ZIP_MEMBER_BYTES >> 20)
+        members = [(f"archive/data/{i}", stream, crc, atla.MAX_ZIP_MEMBER_BYTES) for i in range(8)]
+        return _hand_made_zip(path, [*records, ("archive/data.pkl", stream, crc, 16 << 20), *members])
+    # "lying header": declares 1 kB, with a CRC matching 1 kB of zeros, but holds 512 MiB of them
+    stream, _ = _deflated_zeros(BOMB_MIB)
+    return _hand_made_zip(path, [*records, ("archive/data.pkl", stream, zlib.crc32(bytes(1000)), 1000)])
+
+
+def _shared_key_pickle(levels: int = 64) -> bytes:
+    """{k: 1} with k = (x, x), x = (y, y), … 64 levels down: 333 bytes, through the memo, for a key
+    whose str() has 2⁶⁴ parts."""
+    key = b"X\x01\x00\x00\x00a" + b"q\x01h\x01\x86" * levels  # BINPUT 1, BINGET 1, TUPLE2
+    return b"\x80\x02}q\x00" + key + b"K\x01s."
+
+
+def _deep_pickle(where: str, depth: int = 100_000) -> bytes:
+    if where == "key":  # {((…('a',),…),): 1}
+        return b"\x80\x02}X\x01\x00\x00\x00a" + b"\x85" * depth + b"K\x01s."
+    # {"policy_model": [[[…[]…]]], "envs": []}: MARK × depth, EMPTY_LIST, LIST × depth
+    value = b"(" * depth + b"]" + b"l" * depth
+    return b"\x80\x02}(X\x0c\x00\x00\x00policy_model" + value + b"X\x04\x00\x00\x00envs]u."
+
+
+def _hostile_files(directory: Path) -> dict[str, Path]:
+    directory.mkdir(exist_ok=True)
+    files = {f"zip bomb, {k}": _zip_bomb(directory / f"bomb-{k.replace(' ', '-')}.model", k)
+             for k in ("one member", "many members", "lying header")}  # fmt: skip
+    files["shared key"] = _torch_zip(_shared_key_pickle(), directory / "shared-key.model")
+    files["long key"] = _torch_zip(
+        pickle.dumps({"k" * 10_000_000: 1}, protocol=2), directory / "long-key.model"
+    )
+    for where in ("key", "value"):
+        files[f"deep {where}"] = _torch_zip(_deep_pickle(where), directory / f"deep-{where}.model")
+    return files
+
+
+@pytest.mark.parametrize("kind", ["one member", "many members"])
+def test_zip_bomb_is_refused_by_its_declared_sizes(tmp_path, kind):
+    path = _zip_bomb(tmp_path / "bomb.model", kind)
+    assert path.stat().st_size < 1 << 20
+    t0 = time.perf_counter()
+    with pytest.raises(CheckpointError, match="uncompressed bytes") as err:
+        load_atla_victim(path, "Hopper-v5")
+    assert time.perf_counter() - t0 < 5
+    assert str(path) in str(err.value)
+
+
+def test_zip_member_lying_about_its_size_is_read_only_that_far(tmp_path):
+    path = _zip_bomb(tmp_path / "bomb.model", "lying header")
+    with pytest.raises(CheckpointError, match=r"bomb\.model"):
+        load_atla_victim(path, "Hopper-v5")
+
+
+def test_shared_key_is_refused_not_formatted(tmp_path):
+    data = _shared_key_pickle()
+    assert len(data) < 400
+    path = _torch_zip(data, tmp_path / "key.model")
+    with pytest.raises(CheckpointError, match="dict key") as err:
+        load_atla_victim(path, "Hopper-v5")
+    assert str(path) in str(err.value) and len(str(err.value)) < 1000
+    with pytest.raises(CheckpointError, match="dict key"):
+        safe_pickle.loads(data)
+
+
+def test_long_key_is_truncated_in_the_message(tmp_path):
+    path = _torch_zip(pickle.dumps({"k" * 10_000_000: 1}, protocol=2), tmp_path / "key.model")
+    with pytest.raises(CheckpointError, match="not an ATLA PPO checkpoint") as err:
+        load_atla_victim(path, "Hopper-v5")
+    assert "kkk...kkk" in str(err.value) and len(str(err.value)) < 1000
+
+
+@pytest.mark.parametrize("where", ["key", "value"])
+def test_deep_nesting_is_a_checkpoint_error_not_a_recursion_error(tmp_path, where):
+    path = _torch_zip(_deep_pickle(where), tmp_path / "deep.model")
+    with pytest.raises(CheckpointError, match=r"dict key|nested more than") as err:
+        load_atla_victim(path, "Hopper-v5")
+    assert str(path) in str(err.value)
+
+
+_MEASURE = """
+import json, resource, sys
+from ssmdp.atla import load_atla_victim
+from ssmdp.victim import CheckpointError
+
+def peak():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss << 10
+
+# A safety net, should the reader regress: 2 GiB of address space beyond what is mapped now.
+mapped = int(open("/proc/self/statm").read().split()[0]) * resource.getpagesize()
+resource.setrlimit(resource.RLIMIT_AS, (mapped + (2 << 30), resource.RLIM_INFINITY))
+load_atla_victim(sys.argv[1], "Hopper-v5")  # warm-up on a valid checkpoint
+base, results = peak(), {}
+for path in sys.argv[2:]:
+    try:
+        load_atla_victim(path, "Hopper-v5")
+        results[path] = None
+    except CheckpointError as err:
+        results[path] = str(err)
+print(json.dumps({"increase": peak() - base, "results": results}))
+"""
+
+
+def test_hostile_files_stay_within_bounded_memory(tmp_path, fake_module):
+    """All of them in one fresh process: its peak RSS (a high-water mark) may rise by < 200 MB."""
+    valid = _save(_checkpoint(), tmp_path / "valid.model")
+    files = _hostile_files(tmp_path / "hostile")
+    run = subprocess.run(
+        [sys.executable, "-c", _MEASURE, str(valid), *map(str, files.values())],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    report = json.loads(run.stdout.splitlines()[-1])
+    for name, path in files.items():
+        message = report["results"][str(path)]
+        assert message is not None and str(path) in message, (name, message)
+        assert len(message) < 1000, (name, message[:2000])
+    assert report["increase"] < 200 << 20, report["increase"]
+
+
+def test_a_strided_tensor_cannot_pose_as_a_huge_one(tmp_path):
+    # One float64 viewed with stride 0 as 2 GiB: .float() or a copy would materialise it.
+    path = _save(
+        {"policy_model": {"w": torch.zeros(1, dtype=torch.float64).expand(1 << 28)}}, tmp_path / "m.pt"
+    )
+    with pytest.raises(CheckpointError, match="refusing a tensor of shape"):
+        safe_torch_load(path)
+
+
+@pytest.mark.parametrize("legacy", [False, True], ids=["zip", "legacy"])
+def test_storages_are_capped(tmp_path, monkeypatch, legacy):
+    path = _save({"w": torch.zeros(300)}, tmp_path / "m.pt", legacy)
+    monkeypatch.setattr(atla, "MAX_TENSOR_BYTES", 1000)
+    with pytest.raises(CheckpointError, match=r"refusing a (storage|tensor)"):
+        safe_torch_load(path)
+
+
+def test_file_size_and_pickle_length_are_capped(tmp_path, monkeypatch):
+    path = _save({"w": list(range(2000))}, tmp_path / "m.pt")
+    monkeypatch.setattr(atla, "MAX_PICKLE_OPS", 1000)
+    with pytest.raises(CheckpointError, match="more than 1000 opcodes"):
+        safe_torch_load(path)
+    monkeypatch.setattr(atla, "MAX_FILE_BYTES", 1000)
+    with pytest.raises(CheckpointError, match="larger than 1000 bytes"):
+        safe_torch_load(path)
+
+
+def test_containers_are_capped(monkeypatch):
+    monkeypatch.setattr(atla, "MAX_CONTAINER_ITEMS", 10)
+    with pytest.raises(CheckpointError, match="list of 11 items"):
+        safe_pickle.loads(pickle.dumps({"x": list(range(11))}, protocol=2))
+    assert safe_pickle.loads(pickle.dumps({"x": list(range(10))}, protocol=2)) == {"x": list(range(10))}
+
+
+def test_bytes_cannot_be_allocated_from_a_count():
+    payload = b"\x80\x02c__builtin__\nbytes\nJ\x00\x00\x00\x40\x85R."  # bytes(2**30)
+    with pytest.raises(CheckpointError, match=r"builtins\.bytes"):
+        safe_pickle.loads(payload)
+
+
+# ---------------------------------------------------------------------------------------------
 # The released files
 # ---------------------------------------------------------------------------------------------
 
@@ -361,3 +595,57 @@ def test_released_hopper_walks_and_its_adversary_hurts():
     assert own_clean.returns[0] > 1000
     assert attacked.returns[0] < own_clean.returns[0]
     assert attacked.summary()["attack_rate"] == 1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Checksums of the released files
+# ---------------------------------------------------------------------------------------------
+
+
+def _listed() -> dict[str, str]:
+    lines = atla.RELEASE_CHECKSUMS.read_text().splitlines()
+    return {name: digest for digest, name in (line.split("  ", 1) for line in lines)}
+
+
+@needs_release
+def test_released_files_are_all_listed_and_verify():
+    root = RELEASE.parent
+    files = sorted(root.glob("*/*.model"))
+    assert {f.relative_to(root).as_posix() for f in files} == set(_listed())
+    for file in files:
+        assert atla.verify_release_file(file) == _listed()[f"{file.parent.name}/{file.name}"]
+
+
+@needs_release
+def test_a_modified_copy_of_a_released_file_is_refused(tmp_path):
+    copy = tmp_path / "PPO" / "attack-ppo-hopper.model"  # matched by its last two components
+    copy.parent.mkdir()
+    shutil.copyfile(RELEASE / copy.name, copy)
+    assert atla.verify_release_file(copy) == _listed()["PPO/attack-ppo-hopper.model"]
+
+    data = bytearray(copy.read_bytes())
+    middle = len(data) // 2
+    data[middle : middle + 10] = bytes(b ^ 0xFF for b in data[middle : middle + 10])
+    copy.write_bytes(data)
+    actual, expected = hashlib.sha256(data).hexdigest(), _listed()["PPO/attack-ppo-hopper.model"]
+    for load in (
+        lambda: atla.verify_release_file(copy),
+        lambda: load_atla_attack(copy, "Hopper-v5", epsilon=0.075),
+        lambda: load_atla_victim(copy, "Hopper-v5"),
+    ):
+        with pytest.raises(CheckpointError, match="sha256") as err:
+            load()
+        assert str(copy) in str(err.value) and actual in str(err.value) and expected in str(err.value)
+
+
+def test_unlisted_files_are_refused_unless_allowed(tmp_path, fake_module):
+    # Named like a released file, but not in a PPO/ or SAPPO/ folder: not listed, so read by default.
+    path = _save(_checkpoint(), tmp_path / "model-ppo-hopper.model")
+    with pytest.raises(CheckpointError, match="not a released ATLA file"):
+        atla.verify_release_file(path)
+    assert (
+        atla.verify_release_file(path, allow_unlisted=True) == hashlib.sha256(path.read_bytes()).hexdigest()
+    )
+    with pytest.raises(CheckpointError, match="not a released ATLA file"):
+        load_atla_victim(path, "Hopper-v5", allow_unlisted=False)
+    assert load_atla_victim(path, "Hopper-v5").obs_dim == 11

@@ -1,0 +1,64 @@
+"""The OFA frontier grid: a tiny λ × seed grid on a local Ray with 2 CPUs gives what the same runs give
+one after another in this process (each run is seeded; where it ran changes nothing)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from conftest import REPO, TASK, run_stage_notebook
+
+from ssmdp import frontier
+from ssmdp.config import parse_params
+from ssmdp.demo import tiny_params
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory, victim_dir):
+    """A tiny adversary for the untrained test victim, and params with a 2 × 2 frontier grid."""
+    root = tmp_path_factory.mktemp("frontier")
+    raw = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()), TASK)
+    raw["gate"]["frontier"] = {
+        "attack_costs": {TASK: [0.0, 5.0]},
+        "train_seeds": [1, 2],
+        "timesteps": {TASK: 128},
+    }
+    raw["evaluate"]["episodes"] = 2
+    (root / "victim").symlink_to(victim_dir)
+    run_stage_notebook("02_adversary", root, raw, victim_dir=str(victim_dir), out_dir=str(root / "adversary"))
+    return root, parse_params(raw)
+
+
+def test_grid_is_every_cost_with_every_seed(made):
+    _, params = made
+    runs = frontier.grid(TASK, params)
+    assert [(r.attack_cost, r.seed) for r in runs] == [(0.0, 1), (0.0, 2), (5.0, 1), (5.0, 2)]
+    p = frontier.run_params(params, TASK, runs[3])
+    assert p.gate.attack_cost == 5.0 and p.seeds.train == 2 and p.gate.timesteps == {TASK: 128}
+    assert params.gate.attack_cost == 0.0  # the original is untouched
+
+
+@pytest.mark.slow
+def test_ray_grid_equals_the_same_runs_in_sequence(made, tmp_path):
+    import ray
+
+    root, params = made
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        parallel = frontier.run_grid(TASK, params, root, tmp_path / "ray")
+    finally:
+        ray.shutdown()
+    sequential = [
+        frontier.train_and_evaluate(TASK, params, str(root), r, str(tmp_path / "seq" / r.name))
+        for r in frontier.grid(TASK, params)
+    ]
+    for a, b in zip(parallel, sequential, strict=True):
+        assert (a["attack_cost"], a["seed"]) == (b["attack_cost"], b["seed"])
+        np.testing.assert_array_equal(a["returns"], b["returns"])
+        np.testing.assert_array_equal(a["attack_rates"], b["attack_rates"])
+    points, episodes = frontier.summarize(TASK, params, parallel, root)
+    assert list(points["attack_cost"]) == [0.0, 5.0] and (points["seeds"] == 2).all()
+    assert len(episodes) == 4 * 2
+    assert (points["ci_low"] <= points["return_mean"]).all() and (
+        points["return_mean"] <= points["ci_high"]
+    ).all()
