@@ -5,7 +5,7 @@ selection still scores the victim's plain return. The evaluation episodes are no
 run (the record of the scan is printed instead), so that adopting a setting from here is not
 informed by them. Run from the repo root:
 
-    python results/experiments/adversary_ant_termination_penalty/penalty_run.py P TIMESTEPS OUT_DIR
+    python experiments/adversary_ant_termination_penalty/penalty_run.py P TIMESTEPS OUT_DIR
 """
 
 import sys

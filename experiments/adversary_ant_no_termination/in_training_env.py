@@ -2,7 +2,7 @@
 so every episode lasts 1,000 steps): per-episode return and per-step reward terms, 8 episodes on
 seeds.adversary_selection seeds. Run from the repo root:
 
-    python results/experiments/adversary_ant_no_termination/in_training_env.py MODEL.zip
+    python experiments/adversary_ant_no_termination/in_training_env.py MODEL.zip
 """
 
 import sys

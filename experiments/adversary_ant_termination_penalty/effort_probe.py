@@ -5,7 +5,7 @@ adversary checkpoint in which the ant lies on its back, the victim's effort Σ c
 (MuJoCo charges 0.5 × that per step) clean, under the checkpoint, and under EffortPGD (10 and 50
 ascent steps, ε = 0.15). Run from the repo root:
 
-    python results/experiments/adversary_ant_termination_penalty/effort_probe.py MODEL.zip SEED
+    python experiments/adversary_ant_termination_penalty/effort_probe.py MODEL.zip SEED
 """
 
 import sys

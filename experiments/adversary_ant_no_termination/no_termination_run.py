@@ -7,7 +7,7 @@ Selection still scores the victim's plain return in the real Ant-v5 (which termi
 torso leaves [0.2, 1.0]) on the 10 seeds.adversary_selection episodes. The evaluation episodes are
 not run. Run from the repo root:
 
-    python results/experiments/adversary_ant_no_termination/no_termination_run.py TIMESTEPS OUT_DIR
+    python experiments/adversary_ant_no_termination/no_termination_run.py TIMESTEPS OUT_DIR
 """
 
 import functools

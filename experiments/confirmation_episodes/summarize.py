@@ -1,7 +1,7 @@
 """Table of confirm.py's results: each method's mean, and the paired per-episode difference of the
 frame attacks from the Optimal Attack (mean ± standard error, median). Run from the repo root:
 
-    python results/experiments/confirmation_episodes/summarize.py OUT   # the tasks confirm.py wrote there
+    python experiments/confirmation_episodes/summarize.py OUT   # the tasks confirm.py wrote there
 """
 
 import sys

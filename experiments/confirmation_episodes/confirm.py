@@ -3,7 +3,7 @@ the committed artefacts: is each comparison of the 50-episode evaluation more th
 Run from the repo root (writes OUT/<task>/episodes.csv and OUT/<task>/summary.json, OUT relative
 to this file's folder):
 
-    python results/experiments/confirmation_episodes/confirm.py TASK OUT
+    python experiments/confirmation_episodes/confirm.py TASK OUT
 """
 
 import sys
