@@ -220,10 +220,10 @@ gate:
       Ant-v5: [0.1, 0.3, 1.0]
     train_seeds: [1, 2, 3]  # PPO seeds of every frontier run (one run per seed and cost)
     timesteps:              # per task, env steps of each frontier run
-      Hopper-v5: 200000
-      HalfCheetah-v5: 200000
-      Walker2d-v5: 200000
-      Ant-v5: 200000
+      Hopper-v5: 100000
+      HalfCheetah-v5: 100000
+      Walker2d-v5: 100000
+      Ant-v5: 100000
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:
