@@ -23,7 +23,7 @@ def test_committed_notebooks_equal_the_generators_output():
     assert committed == sorted(gen.NOTEBOOKS), "a notebook without a source in make_notebooks, or vice versa"
     for name, cells in gen.NOTEBOOKS.items():
         committed_nb = nbformat.read(REPO / "notebooks" / name, as_version=4)
-        assert committed_nb == gen.build(cells), f"notebooks/{name} differs: run python tools/make_notebooks.py"
+        assert committed_nb == gen.build(cells), f"notebooks/{name} differs: rerun tools/make_notebooks.py"
 
 
 def test_every_stage_notebook_has_a_parameters_cell():
