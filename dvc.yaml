@@ -1,8 +1,11 @@
-# The ssmdp pipeline. Each stage executes one notebook with papermill; its deps are exactly the
-# files it reads and the ssmdp modules it imports, its params exactly the keys it uses. Executed
-# notebooks (executed/) are outs, the readable record, and never deps. All outs are committed to git (cache: false).
-# ssmdp/config.py is deliberately no dep: it holds no defaults, only checks, so every value a stage
-# uses is a params.yaml key listed under its params:, and a new check cannot change a result.
+# The ssmdp pipeline. Each stage executes one notebook through `python -m ssmdp.stage`, which checks
+# params.yaml first, and puts the stage's outs back as they were if the notebook fails or the run is
+# interrupted; outs are `persist: true`, so DVC itself never deletes them before a run. A stage's deps
+# are exactly the files it reads and the ssmdp modules its notebook imports (tests/test_stage_deps.py),
+# its params exactly the keys it uses. ssmdp/config.py is no dep: it is the schema of params.yaml,
+# holding no value and no behaviour, so every value a stage uses is a key listed under its params:.
+# Executed notebooks (executed/) are outs, the readable record, and never deps. All outs are
+# committed to git (cache: false).
 stages:
   victim:
     foreach: ${tasks}

@@ -12,8 +12,6 @@ aggregate, so they cover both training seeds and episodes.
 
 from __future__ import annotations
 
-import functools
-import inspect
 from typing import TypedDict
 
 import numpy as np
@@ -36,28 +34,6 @@ class Gain(Estimate):
     p_better: float
 
 
-@functools.cache
-def _rliable():
-    """rliable's ``library`` and ``metrics``, working with arch >= 7.
-
-    rliable 1.2 hands arch's bootstrap a ``random_state`` keyword, which arch 7 renamed ``seed``
-    (arch < 7 does not import beside pandas 3). rliable draws its resamples from NumPy's global RNG
-    anyway, so :func:`interval` seeds that; the keyword is only passed on.
-    """
-    import arch.bootstrap as arch_bs
-    from rliable import library, metrics
-
-    init = arch_bs.IIDBootstrap.__init__
-    if "random_state" not in inspect.signature(init).parameters:
-
-        @functools.wraps(init)
-        def compatible(self, *args, random_state=None, **kwargs):
-            init(self, *args, seed=kwargs.pop("seed", random_state), **kwargs)
-
-        arch_bs.IIDBootstrap.__init__ = compatible
-    return library, metrics
-
-
 def _scores(values: np.ndarray) -> np.ndarray:
     values = np.asarray(values, dtype=np.float64)
     if values.ndim == 1:
@@ -74,9 +50,11 @@ def interval(values: np.ndarray, reps: int, seed: int) -> Estimate:
 
     rliable stratifies over its second axis ("tasks") and resamples runs within each; the episodes
     play that role here, so every resample keeps every episode and redraws the training seeds. With
-    one run the episodes themselves are resampled instead (the only variation there is).
+    one run the episodes themselves are resampled instead (the only variation there is). rliable
+    draws its resamples from NumPy's global RNG, so that is seeded here (and put back after).
     """
-    rly, _ = _rliable()
+    from rliable import library as rly
+
     scores = _scores(values)
     if scores.shape[0] == 1:  # one run: bootstrap over episodes
         scores = scores.T
@@ -98,7 +76,8 @@ def paired_gain(method: np.ndarray, control: np.ndarray, reps: int, seed: int) -
         method, control: returns ``(runs, episodes)`` (or ``(episodes,)``) on the same episodes.
             ``control`` may have one row, then it is the control of every run.
     """
-    _, metrics = _rliable()
+    from rliable import metrics
+
     m, c = _scores(method), _scores(control)
     if c.shape[1] != m.shape[1] or c.shape[0] not in (1, m.shape[0]):
         raise ValueError(f"method {m.shape} and control {c.shape} are not paired")
