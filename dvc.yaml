@@ -23,6 +23,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
+        - ssmdp/seeds.py
         - ssmdp/victim.py
         - ssmdp/victim_training.py
       params:
@@ -87,6 +88,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
+        - ssmdp/seeds.py
         - ssmdp/victim.py
         - ssmdp/warm_start.py
       params:
@@ -150,6 +152,7 @@ stages:
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/sarsa_training.py
+        - ssmdp/seeds.py
         - ssmdp/timing_signal.py
         - ssmdp/victim.py
       params:
@@ -202,6 +205,7 @@ stages:
         - ssmdp/io.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
+        - ssmdp/seeds.py
         - ssmdp/tentative.py
         - ssmdp/victim.py
       params:
@@ -247,6 +251,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
+        - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
         - ssmdp/victim.py
       params:
@@ -307,6 +312,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
+        - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
         - ssmdp/stats.py
         - ssmdp/victim.py
@@ -374,6 +380,7 @@ stages:
         - ssmdp/io.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
+        - ssmdp/seeds.py
         - ssmdp/stats.py
         - ssmdp/victim.py
       params:

@@ -22,12 +22,13 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from ssmdp.artefacts import MODEL_FILE, policy_spec
 from ssmdp.attacks import OptimalAttack, evaluate_adversary, write_adversary_manifest
-from ssmdp.config import Params, episode_seeds
+from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save
 from ssmdp.mdp import SAMDP
-from ssmdp.ppo import SelectBest, build_ppo, learn
+from ssmdp.ppo import SelectBest, build_ppo, learn, with_overrides
 from ssmdp.rollout import rollout
+from ssmdp.seeds import episode_seeds
 from ssmdp.victim import SB3Actor, Victim
 from ssmdp.warm_start import EffortPGD, distill
 
@@ -56,7 +57,9 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
     runs, curves, specs = [], [], []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=out_dir, prefix=".scan-") as scratch:
-        for i, (override, ppo) in enumerate(zip(s.scan[task], s.scan_settings(task), strict=True)):
+        for i, (override, ppo) in enumerate(
+            zip(s.scan[task], [with_overrides(s.ppo, o) for o in s.scan[task]], strict=True)
+        ):
             print(f"[scan] run {i}: {override}", flush=True)
             # Rewards (−r) are normalized for PPO's sake; the observation x is already normalized.
             venv = VecNormalize(

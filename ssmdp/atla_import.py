@@ -32,11 +32,12 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from ssmdp.artefacts import ACTIVATIONS
 from ssmdp.atla import AtlaMLP, load_atla_attack
 from ssmdp.attacks import OptimalAttack, evaluate_adversary, write_adversary_manifest
-from ssmdp.config import AtlaSource, Params, episode_seeds
+from ssmdp.config import AtlaSource, Params
 from ssmdp.envs import check_task, make_env
 from ssmdp.io import atomic_save, write_json
 from ssmdp.mdp import SAMDP
 from ssmdp.rollout import rollout
+from ssmdp.seeds import episode_seeds
 from ssmdp.victim import MODEL_FILE, CheckpointError, ObsNormalizer, SB3Actor, Victim, save_victim
 
 #: The largest difference in action (or perturbation) allowed between the SB3 copy and the original.

@@ -152,9 +152,9 @@ def evaluate_adversary(task: str, params, victim: Victim, out_dir: Path, record:
     stage will, measure the victim on the ``seeds.evaluation`` episodes clean, under
     :class:`RandomAttack` and under it, and write ``metrics.json``: those results, then ``record``
     (how the adversary was made). Returns it."""
-    from ssmdp.config import episode_seeds
     from ssmdp.io import write_json
     from ssmdp.rollout import rollout
+    from ssmdp.seeds import episode_seeds
 
     eps = params.epsilon[task]
     attack = OptimalAttack.load(out_dir, eps, victim)

@@ -188,7 +188,8 @@ Override = Annotated[dict[str, PPOValue], BeforeValidator(_as_override)]
 
 
 def _merged(ppo: PPOSettings, override: dict[str, Any], loc: tuple[str | int, ...]) -> PPOSettings:
-    """``ppo`` with ``override``'s keys replaced, validated as PPOSettings; errors are placed at ``loc``."""
+    """Check that ``ppo`` with ``override``'s keys replaced is valid PPOSettings; errors are placed at
+    ``loc``. (Only a check: the settings a training uses are made by :func:`ssmdp.ppo.with_overrides`.)"""
     try:
         return PPOSettings.model_validate({**ppo.model_dump(), **override})
     except ValidationError as err:
@@ -208,15 +209,10 @@ class VictimSettings(_Strict):
     final_episodes: EpisodeCount = Field(description="seeds.evaluation episodes for the natural return")
     timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of training")
 
-    def ppo_for(self, task: str) -> PPOSettings:
-        """``ppo`` with the task's overrides applied."""
-        override = self.overrides.get(task, {})  # type: ignore[call-overload]
-        return _merged(self.ppo, override, ("overrides", task)) if override else self.ppo
-
     @model_validator(mode="after")
     def _overrides_valid(self) -> VictimSettings:
-        for task in self.overrides:
-            self.ppo_for(task)
+        for task, override in self.overrides.items():
+            _merged(self.ppo, override, ("overrides", task))
         return self
 
 
@@ -257,17 +253,11 @@ class AdversarySettings(_Strict):
     final_episodes: EpisodeCount = Field(description="seeds.evaluation episodes for the reported return")
     timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each scan run")
 
-    def scan_settings(self, task: str) -> list[PPOSettings]:
-        """The PPO settings of each of the task's scan runs."""
-        return [
-            _merged(self.ppo, override, ("scan", task, i))
-            for i, override in enumerate(self.scan[task])  # type: ignore[index]
-        ]
-
     @model_validator(mode="after")
     def _scan_valid(self) -> AdversarySettings:
-        for task in self.scan:
-            self.scan_settings(task)
+        for task, runs in self.scan.items():
+            for i, override in enumerate(runs):
+                _merged(self.ppo, override, ("scan", task, i))
         return self
 
 
@@ -523,10 +513,3 @@ def load_params(path: str | Path = "params.yaml") -> Params:
         return parse_params(raw)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from None
-
-
-def episode_seeds(base: int, n: int) -> list[int]:
-    """The ``n`` episode seeds of the purpose whose base seed is ``base``."""
-    if not 0 < n <= SEED_SPAN:
-        raise ConfigError(f"number of episodes must be in 1..{SEED_SPAN}, got {n}")
-    return list(range(base, base + n))

@@ -2,10 +2,30 @@
 
 from __future__ import annotations
 
+import sys
+
 import gymnasium as gym
+import mujoco
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from ssmdp.config import TASKS
+
+_WARNED: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    """MuJoCo's warnings, each printed once per process rather than once per model compiled.
+
+    HalfCheetah-v5's XML uses a deprecated attribute, and every env of every vector env compiles
+    it again: MuJoCo's own handler would print the same line hundreds of times into a notebook
+    and append it to a MUJOCO_LOG.TXT in the working directory.
+    """
+    if message not in _WARNED:
+        _WARNED.add(message)
+        print(f"MuJoCo warning (shown once): {message}", file=sys.stderr)
+
+
+mujoco.set_mju_user_warning(_warn_once)
 
 
 def check_task(task: str) -> str:

@@ -99,10 +99,10 @@ def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
 
     from ssmdp.artefacts import Q_FILE
     from ssmdp.attacks import OptimalAttack
-    from ssmdp.config import episode_seeds
     from ssmdp.gates import LearnedGate, RandomGate, Tentative
     from ssmdp.io import atomic_save, read_json, write_json
     from ssmdp.sarsa import load_q, q_values
+    from ssmdp.seeds import episode_seeds
     from ssmdp.stats import paired_gain
 
     torch.set_num_threads(params.torch_threads)

@@ -53,10 +53,10 @@ def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_d
     import torch
 
     from ssmdp.attacks import OptimalAttack
-    from ssmdp.config import episode_seeds
     from ssmdp.gate_training import train_gate
     from ssmdp.gates import LearnedGate
     from ssmdp.rollout import rollout
+    from ssmdp.seeds import episode_seeds
     from ssmdp.victim import Victim
 
     torch.set_num_threads(params.torch_threads)

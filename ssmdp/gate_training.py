@@ -19,12 +19,13 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from ssmdp.artefacts import MODEL_FILE, victim_identity, write_manifest
 from ssmdp.attacks import OptimalAttack
-from ssmdp.config import Params, episode_seeds
+from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.gates import LearnedGate
 from ssmdp.io import atomic_save, write_json
 from ssmdp.ppo import SelectBest, build_ppo, learn
 from ssmdp.rollout import rollout
+from ssmdp.seeds import episode_seeds
 from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import CheckpointError, Victim
 

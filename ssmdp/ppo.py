@@ -20,6 +20,12 @@ from ssmdp.artefacts import ACTIVATIONS
 from ssmdp.config import PPOSettings
 
 
+def with_overrides(base: PPOSettings, override: dict) -> PPOSettings:
+    """``base`` with the keys of ``override`` (``victim.overrides.<task>``, an ``adversary.scan`` entry)
+    replaced."""
+    return PPOSettings.model_validate({**base.model_dump(), **override}) if override else base
+
+
 def build_ppo(settings: PPOSettings, env: VecEnv, seed: int, verbose: int = 0) -> PPO:
     """An SB3 PPO with the given hyperparameters; the learning rate decays linearly to 0 if asked.
 
@@ -126,7 +132,8 @@ class SelectBest(BaseCallback):
             self.selection.best_step = row["timesteps"]
             self.save(self.model)
         print(
-            f"[select] step {row['timesteps']:>9,}  score {row['score']:10.1f}  "
+            f"[select] step {row['timesteps']:>9,}  return {row.get('return_mean', float('nan')):9.1f}  "
+            f"score {row['score']:10.1f} (lower is better)  "
             f"best {self.selection.best_score:10.1f} @ {self.selection.best_step:,}",
             flush=True,
         )

@@ -14,10 +14,11 @@ import torch
 from ssmdp.artefacts import Q_FILE, victim_identity, write_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.behaviour import GaussianBehaviour, collect, concatenate, policy_std
-from ssmdp.config import Params, episode_seeds
+from ssmdp.config import Params
 from ssmdp.gates import RandomGate, Tentative
 from ssmdp.io import atomic_save, write_json
 from ssmdp.sarsa import fit_robust_sarsa, q_comparison, q_values, quality_of, save_q
+from ssmdp.seeds import episode_seeds
 from ssmdp.timing_signal import TimingSignal, measure
 from ssmdp.victim import Victim
 

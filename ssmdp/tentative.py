@@ -135,9 +135,9 @@ def search_beta(task: str, params, data_dir: str | Path, out_dir: str | Path) ->
     """The ``tentative`` stage: load π, h and Q′ from ``data_dir``, sweep β on the search episodes,
     choose β*, and write ``sweep.csv`` and ``beta.json`` to ``out_dir``."""
     from ssmdp.attacks import OptimalAttack
-    from ssmdp.config import episode_seeds
     from ssmdp.io import atomic_save, write_json
     from ssmdp.sarsa import load_q, q_values
+    from ssmdp.seeds import episode_seeds
 
     torch.set_num_threads(params.torch_threads)
     data_dir, out_dir = Path(data_dir), Path(out_dir)

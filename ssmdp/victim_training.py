@@ -9,11 +9,12 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ssmdp.config import Params, episode_seeds
+from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save, write_json
-from ssmdp.ppo import SelectBest, build_ppo, learn
+from ssmdp.ppo import SelectBest, build_ppo, learn, with_overrides
 from ssmdp.rollout import rollout
+from ssmdp.seeds import episode_seeds
 from ssmdp.victim import Victim, save_victim
 
 
@@ -25,7 +26,7 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
     check_task(task)
     torch.set_num_threads(params.torch_threads)
     s = params.victim
-    ppo = s.ppo_for(task)
+    ppo = with_overrides(s.ppo, s.overrides[task])
     timesteps = s.timesteps[task]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

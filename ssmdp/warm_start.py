@@ -17,8 +17,9 @@ import torch
 from stable_baselines3 import PPO
 
 from ssmdp.attacks import OptimalAttack, float32_budget
-from ssmdp.config import DistillSettings, episode_seeds
+from ssmdp.config import DistillSettings
 from ssmdp.rollout import Step, rollout
+from ssmdp.seeds import episode_seeds
 from ssmdp.victim import SB3Actor, Victim
 
 

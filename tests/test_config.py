@@ -15,10 +15,11 @@ from ssmdp.config import (
     TASKS,
     ConfigError,
     Task,
-    episode_seeds,
     load_params,
     parse_params,
 )
+from ssmdp.ppo import with_overrides
+from ssmdp.seeds import episode_seeds
 
 NAN, INF = math.nan, math.inf
 DELETE = object()  # as a value of `mutate`: remove the key
@@ -219,24 +220,25 @@ def test_integer_scan_keys_stay_integers():
     adversary = parse_params(raw).adversary
     assert adversary.scan["Hopper-v5"][0] == {"n_steps": 512}
     assert {**adversary.scan["Hopper-v5"][1]} == {"learning_rate": 1e-3, "net_arch": [32]}
-    first, second = adversary.scan_settings("Hopper-v5")
+    first, second = [with_overrides(adversary.ppo, o) for o in adversary.scan["Hopper-v5"]]
     assert type(first.n_steps) is int and first.n_steps == 512
     assert first.learning_rate == adversary.ppo.learning_rate
     assert second.learning_rate == 1e-3 and second.net_arch == [32] and second.n_steps == 256
 
 
 def test_repo_scan_learning_rates():
-    lrs = [s.learning_rate for s in load_params(REPO / "params.yaml").adversary.scan_settings("Hopper-v5")]
+    adversary = load_params(REPO / "params.yaml").adversary
+    lrs = [with_overrides(adversary.ppo, o).learning_rate for o in adversary.scan["Hopper-v5"]]
     assert lrs == [3e-4, 1e-3]
 
 
 def test_victim_overrides_merge():
     raw = mutate("victim.overrides.Hopper-v5", {"log_std_init": -1.0, "net_arch": [32]})
     victim = parse_params(raw).victim
-    ppo = victim.ppo_for("Hopper-v5")
+    ppo = with_overrides(victim.ppo, victim.overrides["Hopper-v5"])
     assert ppo.log_std_init == -1.0 and ppo.net_arch == [32] and ppo.n_envs == victim.ppo.n_envs
-    assert victim.ppo_for("Walker2d-v5") == victim.ppo
-    assert victim.ppo_for("HalfCheetah-v5").net_arch == [256, 256]
+    assert with_overrides(victim.ppo, victim.overrides["Walker2d-v5"]) == victim.ppo
+    assert with_overrides(victim.ppo, victim.overrides["HalfCheetah-v5"]).net_arch == [256, 256]
 
 
 def test_train_seed_is_not_an_episode_base():

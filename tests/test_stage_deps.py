@@ -56,3 +56,27 @@ def test_stage_deps_are_the_modules_its_notebook_uses(name):
     code = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
     listed = {d for d in deps if d.startswith("ssmdp/")}
     assert listed == _closure(_ssmdp_imports(code))
+
+
+def test_config_holds_only_the_schema():
+    """ssmdp/config.py is no stage's dep, so it may hold no behaviour: besides pydantic models and
+    their validators, only the loaders of params.yaml (episode seeds live in ssmdp/seeds.py, the PPO
+    override merge in ssmdp/ppo.py, both deps of the stages that use them)."""
+    tree = ast.parse((REPO / "ssmdp" / "config.py").read_text())
+    validators = {"model_validator", "field_validator"}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            assert node.name.startswith("_") or node.name in {"load_params", "parse_params"}, node.name
+        if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):  # private: the loaders
+            for item in node.body:
+                if isinstance(item, ast.FunctionDef):
+                    names = {
+                        getattr(d, "id", getattr(getattr(d, "func", None), "id", None))
+                        for d in item.decorator_list
+                    }
+                    assert names & validators, f"{node.name}.{item.name} is behaviour in config.py"
+
+
+def test_the_warm_start_is_a_dep_of_the_adversary_stage_only():
+    users = {name for name, spec in STAGES.items() if "ssmdp/warm_start.py" in spec.get("do", spec)["deps"]}
+    assert users == {"adversary"}

@@ -37,7 +37,7 @@ With `source.<task>: {atla: <file>}` in params.yaml nothing is trained: the vict
 et al.'s released attack file is written in the same SB3 formats (`ssmdp.atla_import`), its "curve"
 one point at 0 steps.""",
         ),
-        task_parameters("out_dir = None  # default: data/<task>/victim"),
+        task_parameters("out_dir = None  # default: data/<task>/victim", "dpi = 120"),
         (
             "code",
             """from pathlib import Path
@@ -52,8 +52,7 @@ from ssmdp.io import atomic_save
 from ssmdp.victim_training import train_victim
 
 params = load_params(params_path)
-out = Path(out_dir or f"data/{task}/victim")
-print(params.victim.model_dump())""",
+out = Path(out_dir or f"data/{task}/victim")""",
         ),
         (
             "code",
@@ -67,11 +66,12 @@ metrics""",
 fig, ax = plt.subplots(figsize=(6, 3.5))
 sns.lineplot(data=curve, x="timesteps", y="return_mean", marker="o", ax=ax, label="selection episodes")
 ax.axvline(metrics["best_timesteps"], ls="--", c="gray", label="kept checkpoint")
-ax.axhline(metrics["return_mean"], ls=":", c="k", label="50 evaluation episodes (kept)")
+kept = f"{params.victim.final_episodes} evaluation episodes (kept)"
+ax.axhline(metrics["return_mean"], ls=":", c="k", label=kept)
 ax.set(title=f"{task} victim", xlabel="env steps", ylabel="deterministic return")
 ax.legend(fontsize=8)
 fig.tight_layout()
-atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"))""",
+atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
         ),
         (
             "md",
@@ -104,6 +104,7 @@ as the original; the victim stage must have imported the victim embedded in the 
         task_parameters(
             "victim_dir = None  # default: data/<task>/victim",
             "out_dir = None  # default: data/<task>/adversary",
+            "dpi = 120",
         ),
         (
             "code",
@@ -121,8 +122,7 @@ from ssmdp.io import atomic_save
 params = load_params(params_path)
 victim_dir = Path(victim_dir or f"data/{task}/victim")
 out = Path(out_dir or f"data/{task}/adversary")
-print("epsilon =", params.epsilon[task])
-print(params.adversary.model_dump())""",
+print("epsilon =", params.epsilon[task])""",
         ),
         (
             "code",
@@ -152,7 +152,7 @@ ax.set(
 )
 ax.legend(fontsize=8)
 fig.tight_layout()
-atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
+atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));""",
         ),
         (
             "md",
@@ -254,6 +254,7 @@ Artefacts (`data/<task>/tentative/`): `sweep.csv`, `beta.json`, `sweep.png`.""",
         task_parameters(
             "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/",
             "out_dir = None  # default: data/<task>/tentative",
+            "dpi = 120",
         ),
         (
             "code",
@@ -268,8 +269,7 @@ from ssmdp.tentative import search_beta
 
 params = load_params(params_path)
 data = Path(data_dir or f"data/{task}")
-out = Path(out_dir or data / "tentative")
-print(params.tentative.model_dump())""",
+out = Path(out_dir or data / "tentative")""",
         ),
         ("code", "table, choice = search_beta(task, params, data, out)\nchoice"),
         ("code", "table"),
@@ -293,7 +293,7 @@ ax.scatter(
 ax.set(title=f"{task} (search episodes)", xlabel="fraction of attacked steps", ylabel="return")
 ax.legend(fontsize=7)
 fig.tight_layout()
-atomic_save(out / "sweep.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
+atomic_save(out / "sweep.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));""",
         ),
     ],
     "05_gate.ipynb": [
@@ -314,6 +314,7 @@ victim and the adversary it gates, by content hash), `metrics.json`, `curve.csv`
         task_parameters(
             "data_dir = None  # default: data/<task>; reads victim/ and adversary/",
             "out_dir = None  # default: data/<task>/gate",
+            "dpi = 120",
         ),
         (
             "code",
@@ -328,8 +329,7 @@ from ssmdp.io import atomic_save
 
 params = load_params(params_path)
 data = Path(data_dir or f"data/{task}")
-out = Path(out_dir or data / "gate")
-print(params.gate.model_dump())""",
+out = Path(out_dir or data / "gate")""",
         ),
         ("code", 'metrics = train_gate(task, params, data / "victim", data / "adversary", out)\nmetrics'),
         (
@@ -344,7 +344,7 @@ b.plot(curve["timesteps"], curve["attack_rate"], "s:", c="tab:red", label="attac
 b.set(ylabel="attack rate", ylim=(0, 1.05))
 fig.legend(fontsize=7, loc="upper right")
 fig.tight_layout()
-atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=120, format="png"));""",
+atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));""",
         ),
     ],
     "07_frontier.ipynb": [
