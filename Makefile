@@ -2,11 +2,12 @@
 #   make repro   — build .venv from environment.lock, install ssmdp, run the DVC pipeline
 #   make test    — same .venv, run the test suite
 #   make demo    — every stage on tiny settings in a scratch copy (/tmp/ssmdp-demo), a few minutes
+#   make bench   — what the pipeline costs (benchmarks/results.json, .md); ~25 min on an idle machine
 PYTHON ?= python3
 VENV := .venv
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: repro test lint demo clean-venv
+.PHONY: repro test lint demo bench clean-venv
 
 $(VENV)/.installed: environment.lock pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "ssmdp needs Python >= 3.11"'
@@ -23,6 +24,9 @@ test: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	python -m ssmdp.demo
+
+bench: $(VENV)/.installed
+	python benchmarks/bench.py
 
 lint: $(VENV)/.installed
 	ruff check . && ruff format --check .
