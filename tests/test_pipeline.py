@@ -13,7 +13,15 @@ from ssmdp.demo import dvc, scratch_copy, tiny_params
 from ssmdp.evaluate import METHODS
 
 TASK = "Hopper-v5"
-NOTEBOOKS = ["01_victim", "02_adversary", "03_robust_sarsa", "04_tentative", "05_gate", "06_evaluate"]
+NOTEBOOKS = [
+    "01_victim",
+    "02_adversary",
+    "03_robust_sarsa",
+    "04_tentative",
+    "05_gate",
+    "06_evaluate",
+    "07_frontier",
+]
 
 
 @pytest.fixture(scope="module")
@@ -38,19 +46,30 @@ def test_every_notebook_executed_without_error(pipeline):
 @pytest.mark.slow
 def test_summary_table_and_figure(pipeline):
     summary = json.loads((pipeline / "data" / TASK / "evaluate" / "summary.json").read_text())
-    assert set(summary) == set(METHODS)
-    for s in summary.values():
+    methods = summary["methods"]
+    assert set(methods) == set(METHODS)
+    for s in methods.values():
         assert s.keys() >= {"mean", "std", "attack_rate", "episodes"} and s["episodes"] == 3
-    assert summary["none"]["attack_rate"] == 0.0 and summary["optimal_attack"]["attack_rate"] == 1.0
+    assert methods["none"]["attack_rate"] == 0.0 and methods["optimal_attack"]["attack_rate"] == 1.0
+    for frame in ("tentative_frame", "optimal_frame"):
+        gain = summary["timing_gain"][frame]
+        assert gain["ci_low"] <= gain["mean"] <= gain["ci_high"] and 0 <= gain["p_better"] <= 1
     episodes = pd.read_csv(pipeline / "data" / TASK / "evaluate" / "episodes.csv")
     assert list(episodes.columns) == ["method", "seed", "return", "length", "attack_rate"]
     assert len(episodes) == 3 * len(METHODS)
+    # the control is paired: the same episode seeds as its frame attack
+    by = episodes.groupby("method")["seed"].apply(list)
+    assert by["random_at_optimal_frame"] == by["optimal_frame"] == by["none"]
     sweep = pd.read_csv(pipeline / "data" / TASK / "tentative" / "sweep.csv")
     assert {"beta", "attack_rate", "return_mean", "return_std", "episodes"} <= set(sweep.columns)
+    frontier = pd.read_csv(pipeline / "results" / "frontier.csv")
+    assert {"random timing", "TFA β sweep", "OFA λ sweep", "OFA", "clean"} <= set(frontier["series"])
     table = (pipeline / "results" / "table1.md").read_text()
-    assert f"{TASK} (ours)" in table and "Optimal Frame Attack" in table
+    assert f"{TASK} (ours)" in table and "Random timing at OFA's rate" in table
+    assert "TFA" in (pipeline / "results" / "timing_gain.md").read_text()
     assert (pipeline / "results" / "fig2.png").stat().st_size > 0
     assert not list((pipeline / "data").rglob(".*.tmp*")) and not list((pipeline / "data").rglob(".scan-*"))
+    assert not (pipeline / "MUJOCO_LOG.TXT").exists()
 
 
 @pytest.mark.slow
