@@ -292,7 +292,7 @@ stages:
             y: return_mean
 
   frontier:
-    foreach: ${frame_attack_tasks}
+    foreach: ${gate.frontier.tasks}
     do:
       cmd: python -m ssmdp.stage frontier@${item} notebooks/07_frontier.ipynb executed/${item}/07_frontier.ipynb -p task ${item}
       deps:
@@ -423,6 +423,7 @@ stages:
       - data
     params:
       - frame_attack_tasks
+      - gate.frontier.tasks
       - epsilon
       - report
     outs:

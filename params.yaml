@@ -213,6 +213,7 @@ gate:
     Ant-v5: 2000000
   # The attack-cost frontier: gates trained with several costs per attacked step.
   frontier:
+    tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5]  # the tasks the frontier stage runs for
     attack_costs:           # per task, the costs lambda per attacked step (reward units), increasing
       Hopper-v5: [0.1, 0.3, 1.0]
       HalfCheetah-v5: [0.5, 2.0, 5.0]

@@ -346,6 +346,9 @@ class TentativeSettings(_Strict):
 class FrontierSettings(_Strict):
     """The attack-cost frontier: gates trained with several costs λ per attacked step."""
 
+    tasks: TaskList = Field(
+        description="the tasks the frontier stage runs for: a subset of frame_attack_tasks"
+    )
     attack_costs: dict[
         Task,
         Annotated[list[NonNegativeFloat], Field(min_length=1), AfterValidator(_increasing)],
@@ -418,6 +421,15 @@ class Params(_Strict):
             for i, t in enumerate(self.frame_attack_tasks)
             if t not in self.tasks
         ]
+        problems += [
+            (
+                ("gate", "frontier", "tasks", i),
+                f"{t} is not in frame_attack_tasks {self.frame_attack_tasks}",
+                t,
+            )
+            for i, t in enumerate(self.gate.frontier.tasks)
+            if t not in self.frame_attack_tasks
+        ]
         per_task = {
             ("epsilon",): self.epsilon,
             ("source",): self.source,
@@ -428,11 +440,11 @@ class Params(_Strict):
             ("adversary", "warm_start"): self.adversary.warm_start,
             ("gate", "timesteps"): self.gate.timesteps,
         }
-        per_frame_attack_task = {
+        per_frontier_task = {
             ("gate", "frontier", "attack_costs"): self.gate.frontier.attack_costs,
             ("gate", "frontier", "timesteps"): self.gate.frontier.timesteps,
         }
-        for tables, needed in ((per_task, self.tasks), (per_frame_attack_task, self.frame_attack_tasks)):
+        for tables, needed in ((per_task, self.tasks), (per_frontier_task, self.gate.frontier.tasks)):
             for loc, table in tables.items():
                 missing = [t for t in needed if t not in table]
                 if missing:

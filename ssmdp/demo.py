@@ -63,6 +63,7 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
         raw["tentative"].update(quantiles=[0.25, 0.5, 0.75], episodes=2)
     if "gate" in raw:
         raw["gate"]["frontier"] = {
+            "tasks": [task],
             "attack_costs": {task: [0.5]},
             "train_seeds": [1],
             "timesteps": {task: 256},

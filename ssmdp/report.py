@@ -197,7 +197,7 @@ def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_cs
     tasks = params.frame_attack_tasks
     summaries = {t: read_json(data_dir / t / "evaluate" / "summary.json") for t in tasks}
     curves = {t: pd.read_csv(data_dir / t / "evaluate" / "curves.csv") for t in tasks}
-    lambdas = {t: pd.read_csv(data_dir / t / "frontier" / "points.csv") for t in tasks}
+    lambdas = {t: pd.read_csv(data_dir / t / "frontier" / "points.csv") for t in params.gate.frontier.tasks}
     table_md, long = table1({t: s["methods"] for t, s in summaries.items()}, params.epsilon,
                             read_paper_table(paper_csv))  # fmt: skip
     gains_md, gains = timing_gains(summaries)
