@@ -1176,6 +1176,11 @@ def markdown(r: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="tiny sizes, results to /tmp/ssmdp-bench/")
+    ap.add_argument(
+        "--one-pass",
+        action="store_true",
+        help="full sizes, but one repeat of each figure and no peak-RSS children (about a third of the time)",
+    )
     ap.add_argument("--stage-child", choices=RSS_KINDS, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.stage_child:
@@ -1185,6 +1190,8 @@ def main() -> None:
     import torch
 
     sizes = QUICK if args.quick else FULL
+    if args.one_pass and not args.quick:
+        sizes = dataclasses.replace(FULL, repeats=1, grid_repeats=1, rss_kinds=())
     out_dir = SCRATCH if args.quick else REPO / "benchmarks"
     for d in (SCRATCH, out_dir):
         d.mkdir(parents=True, exist_ok=True)

@@ -121,9 +121,12 @@ def frontier_gains(points: dict[str, pd.DataFrame]) -> str:
                 f"[{r['gain_ci_low']:+,.1f}, {r['gain_ci_high']:+,.1f}] | {r['p_better']:.2f} |"
             )
     note = (
-        "\nEach λ: gates trained with every seed of `gate.frontier.train_seeds`, evaluated on the "
-        "evaluation episodes; CIs are rliable's stratified bootstrap over seeds × episodes; the gain "
-        "is paired per episode against random timing at the point's attack rate.\n"
+        "\nEach λ: gates trained with every seed of `gate.frontier.train_seeds` for "
+        "`gate.frontier.timesteps` steps, evaluated on the evaluation episodes; the CIs are rliable's "
+        "stratified bootstrap over the training seeds, the episodes as strata (so they say how much "
+        "the point moves with the seed, on these episodes); the gain is paired per episode against "
+        "random timing at the point's attack rate. Where every seed kept its untrained start "
+        "(always attack), the point is OA's and its CI has no width.\n"
     )
     return "\n".join(lines) + "\n" + note
 
