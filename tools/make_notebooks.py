@@ -491,10 +491,10 @@ params = load_params(params_path)
 table_md, gains_md, fig = write_report(
     params, Path("data"), Path(results_dir), Path("references/paper_table1.csv")
 )
+# The figure is shown below this cell's tables (the inline backend displays it once).
 display(Markdown(table_md))
 display(Markdown(gains_md))""",
         ),
-        ("code", "fig"),
     ],
 }
 
