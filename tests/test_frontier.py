@@ -19,6 +19,7 @@ def made(tmp_path_factory, victim_dir):
     root = tmp_path_factory.mktemp("frontier")
     raw = tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()), TASK)
     raw["gate"]["frontier"] = {
+        "tasks": [TASK],
         "attack_costs": {TASK: [0.0, 5.0]},
         "train_seeds": [1, 2],
         "timesteps": {TASK: 128},
