@@ -7,7 +7,8 @@ always, which leaves Q′'s dependence on a unconstrained. So the behaviour also
 from the victim's own Gaussian and lets h perturb it at random steps over a grid of rates, which
 both varies the action and visits the states an attack leads to. The target stays
 ``r + γ·Q′(x′, π(x′))``, π(x′) being the *clean* victim's deterministic action (recorded in
-``Transitions.action_next``): Q′ evaluates the clean victim off-policy.
+``Transitions.action_next``): Q′ evaluates the clean victim off-policy. The transitions themselves
+are recorded by :func:`ssmdp.sarsa.collect_transitions`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ssmdp.rollout import Adversary, Gate, Step, rollout
 from ssmdp.sarsa import Transitions
 from ssmdp.victim import Victim
 
@@ -50,46 +50,6 @@ def policy_std(victim: Victim) -> np.ndarray:
     if log_std is None:
         raise TypeError("the victim's actor has no Gaussian log_std to sample actions with")
     return np.exp(log_std.detach().numpy()).astype(np.float32)
-
-
-def collect(
-    victim: Victim,
-    task: str,
-    seeds: Sequence[int],
-    n_envs: int,
-    *,
-    behaviour: Victim | GaussianBehaviour | None = None,
-    adversary: Adversary | None = None,
-    gate: Gate | None = None,
-) -> Transitions:
-    """One episode per seed under ``behaviour`` (default: the victim itself), attacked by
-    ``adversary`` where ``gate`` says; every row's ``action`` is the action taken, its
-    ``action_next`` the clean victim's ``π(x′)``.
-    """
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("episode", "x", "action", "reward", "term", "obs")}
-
-    def record(step: Step) -> None:
-        for key, value in zip(
-            parts,
-            (step.episodes, step.x, step.action, step.reward, step.terminated, step.next_obs),
-            strict=True,
-        ):
-            parts[key].append(np.array(value))
-
-    rollout(behaviour or victim, task, seeds, adversary=adversary, gate=gate, n_envs=n_envs, on_step=record)
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
-    # A stable sort groups rows by episode in time order; x′ is the same row's next observation.
-    order = np.argsort(cat["episode"], kind="stable")
-    x_next = victim.normalize(cat["obs"][order])
-    return Transitions(
-        x=cat["x"][order].astype(np.float32),
-        action=cat["action"][order].astype(np.float32),
-        reward=cat["reward"][order].astype(np.float64),
-        x_next=x_next,
-        action_next=victim.act(x_next).astype(np.float32),
-        terminal=cat["term"][order].astype(bool),
-        episode=cat["episode"][order].astype(np.int64),
-    )
 
 
 def concatenate(parts: Sequence[Transitions]) -> Transitions:

@@ -37,7 +37,7 @@ from torch import Tensor, nn
 
 from ssmdp.config import SarsaSettings
 from ssmdp.io import atomic_save
-from ssmdp.rollout import Step, rollout
+from ssmdp.rollout import Adversary, Gate, Step, rollout
 from ssmdp.victim import CheckpointError, Victim
 
 #: comparable_states leaves out the states of a truncated episode whose missing tail (the reward after the
@@ -167,14 +167,25 @@ class Transitions:
         return np.add.reduceat(self.reward, first) if len(self) else np.zeros(0)
 
 
-def collect_transitions(victim: Victim, task: str, seeds: Sequence[int], n_envs: int = 16) -> Transitions:
-    """Run the victim unattacked for one episode per seed and record every transition.
+def collect_transitions(
+    victim: Victim,
+    task: str,
+    seeds: Sequence[int],
+    n_envs: int = 16,
+    *,
+    behaviour: Victim | None = None,
+    adversary: Adversary | None = None,
+    gate: Gate | None = None,
+) -> Transitions:
+    """Run one episode per seed and record every transition.
 
     Args:
-        victim: the fixed policy.
+        victim: the fixed policy; ``action_next`` is always its clean ``π(x′)``.
         task: gymnasium task id.
         seeds: one reset seed per episode; ``Transitions.episode`` indexes into them.
         n_envs: parallel episodes of the rollout.
+        behaviour: what acts (default: the victim itself), e.g. :class:`ssmdp.behaviour.GaussianBehaviour`.
+        adversary, gate: h, applied where ``gate`` says; every row's ``action`` is the action taken.
     """
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("episode", "x", "action", "reward", "term", "obs")}
 
@@ -189,7 +200,7 @@ def collect_transitions(victim: Victim, task: str, seeds: Sequence[int], n_envs:
         ):
             parts[key].append(np.array(value))
 
-    rollout(victim, task, seeds, n_envs=n_envs, on_step=record)
+    rollout(behaviour or victim, task, seeds, adversary=adversary, gate=gate, n_envs=n_envs, on_step=record)
     cat = {k: np.concatenate(v) for k, v in parts.items()}
     # Rows arrive step by step across episodes; a stable sort groups them by episode and keeps each
     # episode's time order. x′ comes from the same row's next_obs, so no row borrows a neighbour's.

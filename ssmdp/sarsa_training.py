@@ -13,11 +13,11 @@ import torch
 
 from ssmdp.artefacts import Q_FILE, victim_identity, write_manifest
 from ssmdp.attacks import OptimalAttack
-from ssmdp.behaviour import GaussianBehaviour, collect, concatenate, policy_std
+from ssmdp.behaviour import GaussianBehaviour, concatenate, policy_std
 from ssmdp.config import Params
 from ssmdp.gates import RandomGate, Tentative
 from ssmdp.io import atomic_save, write_json
-from ssmdp.sarsa import fit_robust_sarsa, q_comparison, q_values, quality_of, save_q
+from ssmdp.sarsa import collect_transitions, fit_robust_sarsa, q_comparison, q_values, quality_of, save_q
 from ssmdp.seeds import episode_seeds
 from ssmdp.timing_signal import TimingSignal, measure
 from ssmdp.victim import Victim
@@ -57,16 +57,16 @@ def train_sarsa(
         blocks.append(seeds[start : start + size])
         start += size
     t0 = time.perf_counter()
-    parts = [collect(victim, task, blocks[0], n_envs)]
+    parts = [collect_transitions(victim, task, blocks[0], n_envs)]
     if s.stochastic_episodes:
         behaviour = GaussianBehaviour(victim, policy_std(victim), seed=params.seeds.sarsa)
-        parts.append(collect(victim, task, blocks[1], n_envs, behaviour=behaviour))
+        parts.append(collect_transitions(victim, task, blocks[1], n_envs, behaviour=behaviour))
     for i, (rate, block) in enumerate(zip(s.attack_rates, blocks[2:-1], strict=True)):
         if block:
             gate = RandomGate(rate, seed=params.seeds.timing_control + BEHAVIOUR_GATE_SEED + i)
-            parts.append(collect(victim, task, block, n_envs, adversary=adversary, gate=gate))
+            parts.append(collect_transitions(victim, task, block, n_envs, adversary=adversary, gate=gate))
     train = concatenate(parts)
-    heldout = collect(victim, task, blocks[-1], n_envs)
+    heldout = collect_transitions(victim, task, blocks[-1], n_envs)
     collect_seconds = time.perf_counter() - t0
     print(f"[sarsa] {len(train):,} behaviour transitions from {len(parts)} sources", flush=True)
 
