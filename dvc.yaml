@@ -21,6 +21,7 @@ stages:
         - ssmdp/envs.py
         - ssmdp/io.py
         - ssmdp/mdp.py
+        - ssmdp/checkpoint.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
@@ -86,6 +87,7 @@ stages:
         - ssmdp/envs.py
         - ssmdp/io.py
         - ssmdp/mdp.py
+        - ssmdp/checkpoint.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
@@ -249,6 +251,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/mdp.py
+        - ssmdp/checkpoint.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
@@ -310,6 +313,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/mdp.py
+        - ssmdp/checkpoint.py
         - ssmdp/ppo.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py

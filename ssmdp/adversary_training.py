@@ -79,7 +79,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
             run_path = Path(scratch) / f"run{i}.zip"
             # A distilled start is a candidate too: PPO's first updates can make it worse.
             select = SelectBest(s.eval_every, evaluate, lambda m, p=run_path: m.save(p), include_start=warm)
-            learn(model, s.timesteps[task], select, f"adversary@{task}")
+            learn(model, s.timesteps[task], select, f"adversary@{task} run {i}", artefacts=[run_path])
             venv.close()
             specs.append(policy_spec(model.policy))  # a scan run may override the architecture
             runs.append(

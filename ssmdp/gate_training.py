@@ -17,7 +17,7 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ssmdp.artefacts import MODEL_FILE, victim_identity, write_manifest
+from ssmdp.artefacts import MANIFEST_FILE, MODEL_FILE, victim_identity, write_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import Params
 from ssmdp.envs import check_task
@@ -118,7 +118,13 @@ def train_gate(
         include_start=True,
     )
     t0 = time.perf_counter()
-    learn(model, s.timesteps[task], select, f"gate@{task}")
+    learn(
+        model,
+        s.timesteps[task],
+        select,
+        f"gate@{task} cost={s.attack_cost} seed={seed}",
+        artefacts=[out_dir / MODEL_FILE, out_dir / MANIFEST_FILE],
+    )
     wall = time.perf_counter() - t0
     venv.close()
     curve = pd.DataFrame(select.selection.curve)

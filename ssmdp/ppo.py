@@ -8,11 +8,12 @@ selection episodes, never simply the last.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv
 
@@ -62,9 +63,42 @@ def build_ppo(settings: PPOSettings, env: VecEnv, seed: int, verbose: int = 0) -
     return model
 
 
-def learn(model: PPO, timesteps: int, callback: BaseCallback, what: str, **kwargs) -> PPO:
-    """``model.learn``; a NaN or inf caught by ``VecCheckNan`` is re-raised naming ``what`` (task and
-    stage) and the env step it happened at."""
+def learn(
+    model: PPO,
+    timesteps: int,
+    selection: SelectBest,
+    what: str,
+    artefacts: Sequence[str | Path] = (),
+    **kwargs,
+) -> PPO:
+    """``model.learn`` for ``timesteps`` env steps with ``selection`` as callback.
+
+    If checkpoints are on (:mod:`ssmdp.checkpoint`; ``ssmdp.stage`` turns them on), the run named
+    ``what`` is checkpointed at every selection interval and, if a checkpoint of this very run
+    exists, resumed from it — the best artefact so far (the files in ``artefacts``, which
+    ``selection`` writes) included; a run that had finished is not trained again.
+
+    A NaN or inf caught by ``VecCheckNan`` is re-raised naming ``what`` (task and stage) and the
+    env step it happened at.
+    """
+    from ssmdp import checkpoint
+
+    callback: BaseCallback = selection
+    path = checkpoint.checkpoint_path(what)
+    if path is not None:
+        artefacts = [Path(a) for a in artefacts]
+        key = checkpoint.fingerprint(model, what, timesteps)
+        state = checkpoint.load_checkpoint(path, key)
+        if state is not None:
+            checkpoint.resume(model, state, selection, artefacts)
+            print(f"[checkpoint] {what}: resumed at env step {model.num_timesteps:,}", flush=True)
+            if state["finished"]:
+                return model
+            timesteps -= model.num_timesteps
+            kwargs["reset_num_timesteps"] = False
+        callback = CallbackList(
+            [selection, checkpoint.Checkpointer(path, selection.every, key, selection, artefacts)]
+        )
     try:
         return model.learn(total_timesteps=timesteps, callback=callback, **kwargs)
     except ValueError as err:
@@ -110,9 +144,28 @@ class SelectBest(BaseCallback):
         self.selection = Selection()
         self._next = every
         self._t0 = time.perf_counter()
+        self._resumed = False
+
+    def state(self) -> dict:
+        """The record so far, in plain numbers (for :mod:`ssmdp.checkpoint`)."""
+        plain = [
+            {k: v.item() if hasattr(v, "item") else v for k, v in row.items()} for row in self.selection.curve
+        ]
+        return {
+            "curve": plain,
+            "best_score": float(self.selection.best_score),
+            "best_step": self.selection.best_step,
+            "next": self._next,
+        }
+
+    def load_state(self, state: dict) -> None:
+        """Continue from :meth:`state`: the start is not scored again."""
+        self.selection = Selection(list(state["curve"]), state["best_score"], state["best_step"])
+        self._next = state["next"]
+        self._resumed = True
 
     def _on_training_start(self) -> None:
-        if self.include_start:
+        if self.include_start and not self._resumed:
             self.check()
 
     def _on_step(self) -> bool:

@@ -14,6 +14,10 @@
    leaves its backup behind; the next run of any stage (or ``python -m ssmdp.stage --restore``)
    puts it back first.
 
+Long trainings inside the notebook checkpoint to ``.dvc/tmp/ssmdp-checkpoints/<stage>``
+(:mod:`ssmdp.checkpoint`), so a rerun after an interruption resumes them rather than starting
+over; the folder is deleted once the stage has succeeded.
+
 The outs are ``persist: true`` in ``dvc.yaml``, so DVC itself never deletes them before the run.
 A failed notebook is kept as ``<executed stem>.failed.ipynb`` (git-ignored) for its traceback.
 This module decides nothing a stage computes, so it is no stage's dep.
@@ -39,6 +43,7 @@ from ssmdp.config import ConfigError, load_params
 
 BACKUP_ROOT = Path(".dvc/tmp/ssmdp-backup")
 LOCK_ROOT = Path(".dvc/tmp/ssmdp-locks")
+CHECKPOINT_ROOT = Path(".dvc/tmp/ssmdp-checkpoints")
 #: Seconds between SIGTERM and SIGKILL when stopping papermill and its kernel.
 GRACE_SECONDS = 5.0
 COMPLETE = "COMPLETE"
@@ -176,8 +181,8 @@ class _Child:
     the whole tree is collected before anything is signalled.
     """
 
-    def __init__(self, argv: list[str]):
-        self.proc = subprocess.Popen(argv, start_new_session=True)
+    def __init__(self, argv: list[str], env: dict[str, str]):
+        self.proc = subprocess.Popen(argv, start_new_session=True, env=env)
 
     def stop(self) -> None:
         import psutil
@@ -243,7 +248,10 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
     watched = _dvc_ancestors()
-    child = _Child(argv)
+    from ssmdp.checkpoint import ENV_VAR as CHECKPOINT_ENV  # here: it imports torch and MuJoCo
+
+    checkpoints = CHECKPOINT_ROOT / stage.replace("/", "_")
+    child = _Child(argv, {**os.environ, CHECKPOINT_ENV: str(checkpoints.resolve())})
 
     def watch() -> None:
         while child.proc.poll() is None:
@@ -285,6 +293,7 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
     os.replace(tmp, executed)
     executed.with_name(f"{executed.stem}.failed.ipynb").unlink(missing_ok=True)
     shutil.rmtree(root)
+    shutil.rmtree(checkpoints, ignore_errors=True)
     return 0
 
 

@@ -9,6 +9,7 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
+from ssmdp.artefacts import MANIFEST_FILE, MODEL_FILE, NORMALIZER_FILE
 from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save, write_json
@@ -57,7 +58,8 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
 
     select = SelectBest(s.eval_every, evaluate, save)
     t0 = time.perf_counter()
-    learn(model, timesteps, select, f"victim@{task}", progress_bar=progress_bar)
+    best = [out_dir / name for name in (MODEL_FILE, NORMALIZER_FILE, MANIFEST_FILE)]
+    learn(model, timesteps, select, f"victim@{task}", artefacts=best, progress_bar=progress_bar)
     wall = time.perf_counter() - t0
     venv.close()
 
