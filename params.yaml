@@ -213,18 +213,18 @@ gate:
     Ant-v5: 2000000
   # The attack-cost frontier: gates trained with several costs per attacked step.
   frontier:
-    tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5]  # the tasks the frontier stage runs for
+    tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5]  # the tasks the frontier stage runs for
     attack_costs:           # per task, the costs lambda per attacked step (reward units), increasing
-      Hopper-v5: [0.1, 0.3, 1.0]
-      HalfCheetah-v5: [0.5, 2.0, 5.0]
-      Walker2d-v5: [0.1, 0.3, 1.0]
-      Ant-v5: [0.1, 0.3, 1.0]
+      Hopper-v5: [0.3, 1.0, 3.0]
+      HalfCheetah-v5: [0.5, 1.0, 2.0]
+      Walker2d-v5: [0.3, 1.0, 3.0]
+      Ant-v5: [0.3, 1.0, 3.0]
     train_seeds: [1, 2, 3]  # PPO seeds of every frontier run (one run per seed and cost)
     timesteps:              # per task, env steps of each frontier run
-      Hopper-v5: 100000
-      HalfCheetah-v5: 100000
-      Walker2d-v5: 100000
-      Ant-v5: 100000
+      Hopper-v5: 200000
+      HalfCheetah-v5: 200000
+      Walker2d-v5: 200000
+      Ant-v5: 200000
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:

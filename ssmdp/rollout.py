@@ -90,6 +90,26 @@ class RolloutResult:
         )
 
 
+def _step_live(
+    envs, action: np.ndarray, live: np.ndarray, obs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Step the sub-envs of the ``live`` slots; idle slots keep their last observation.
+
+    Gymnasium's ``SyncVectorEnv.step`` steps every sub-env, and at the end of an evaluation most
+    slots are idle (an attacked Ant episode may end after tens of steps, its neighbour run 1,000),
+    so the live ones are stepped one by one, as ``SyncVectorEnv`` itself does, and the rest skipped.
+    The policies still see the whole batch, so a live slot's numbers do not depend on the others.
+    """
+    n = len(live)
+    obs = obs.copy()
+    reward = np.zeros(n)
+    terminated = np.zeros(n, dtype=bool)
+    truncated = np.zeros(n, dtype=bool)
+    for slot in np.flatnonzero(live):
+        obs[slot], reward[slot], terminated[slot], truncated[slot], _ = envs.envs[slot].step(action[slot])
+    return obs, reward, terminated, truncated
+
+
 def rollout(
     victim: Victim,
     task: str,
@@ -144,13 +164,13 @@ def rollout(
                     else np.asarray(gate.decide(x, delta), dtype=np.int64)
                 )
             action = victim.act(x + g[:, None] * delta)
-            obs, reward, terminated, truncated, _ = envs.step(action)
+            live = slot_episode >= 0
+            obs, reward, terminated, truncated = _step_live(envs, action, live, obs)
             step += 1
             if not (np.isfinite(action).all() and np.isfinite(obs).all() and np.isfinite(reward).all()):
                 what = "action" if not np.isfinite(action).all() else "observation or reward"
                 raise FloatingPointError(f"{task}: non-finite {what} at rollout step {step:,}")
 
-            live = slot_episode >= 0
             ep = slot_episode[live]
             returns[ep] += reward[live]
             lengths[ep] += 1
@@ -170,19 +190,13 @@ def rollout(
                     )
                 )
 
-            done = terminated | truncated
-            if done.any():
-                reset_seeds = [0] * n
-                for slot in np.flatnonzero(done):
-                    if slot_episode[slot] >= 0 and next_episode < len(seeds):
-                        slot_episode[slot] = next_episode
-                        reset_seeds[slot] = seeds[next_episode]
-                        next_episode += 1
-                    else:
-                        # No episode left for this slot: keep it stepping on a fixed dummy seed,
-                        # ignored, until the others finish.
-                        slot_episode[slot] = -1
-                obs, _ = envs.reset(seed=reset_seeds, options={"reset_mask": done})
+            for slot in np.flatnonzero(terminated | truncated):
+                if next_episode < len(seeds):
+                    slot_episode[slot] = next_episode
+                    obs[slot] = envs.envs[slot].reset(seed=seeds[next_episode], options={})[0]
+                    next_episode += 1
+                else:  # no episode left for this slot: it idles, unstepped, until the others end
+                    slot_episode[slot] = -1
     finally:
         envs.close()
     return RolloutResult(np.array(seeds), returns, lengths, attacked)

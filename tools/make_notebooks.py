@@ -391,14 +391,30 @@ out = Path(out_dir or data / "frontier")""",
             """runs = pd.read_csv(out / "runs.csv")
 fig, ax = plt.subplots(figsize=(6, 3.8))
 ax.scatter(runs["attack_rate"], runs["return_mean"], s=12, c="tab:green", alpha=0.5, label="one run (seed)")
-ax.errorbar(points["attack_rate"], points["return_mean"],
-            yerr=[points["return_mean"] - points["ci_low"], points["ci_high"] - points["return_mean"]],
-            fmt="*", ms=11, c="tab:green", label="OFA at λ (95 % CI)")
-ax.scatter(points["attack_rate"], points["random_return_mean"], marker="o", c="tab:gray",
-           label="random timing at that rate")
+ax.errorbar(
+    points["attack_rate"],
+    points["return_mean"],
+    yerr=[points["return_mean"] - points["ci_low"], points["ci_high"] - points["return_mean"]],
+    fmt="*",
+    ms=11,
+    c="tab:green",
+    label="OFA at λ (95 % CI)",
+)
+ax.scatter(
+    points["attack_rate"],
+    points["random_return_mean"],
+    marker="o",
+    c="tab:gray",
+    label="random timing at that rate",
+)
 for _, r in points.iterrows():
-    ax.annotate(f"λ={r['attack_cost']:g}", (r["attack_rate"], r["return_mean"]), fontsize=7,
-                xytext=(4, 4), textcoords="offset points")
+    ax.annotate(
+        f"λ={r['attack_cost']:g}",
+        (r["attack_rate"], r["return_mean"]),
+        fontsize=7,
+        xytext=(4, 4),
+        textcoords="offset points",
+    )
 ax.set(xlabel="attack rate", ylabel="return (evaluation episodes)", title=f"{task}: OFA frontier")
 ax.legend(fontsize=7)
 fig.tight_layout()
