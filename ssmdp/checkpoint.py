@@ -125,11 +125,10 @@ def _venv_state(venv: VecEnv) -> dict:
     out: dict[str, Any] = {}
     for layer in _wrappers(venv):
         if isinstance(layer, VecNormalize):
-            out["vecnormalize"] = {
-                "obs_rms": _rms(layer.obs_rms),
-                "ret_rms": _rms(layer.ret_rms),
-                "returns": _tensor(layer.returns),
-            }
+            # vars(): VecNormalize makes no obs_rms when norm_obs is off, and attribute lookup
+            # would fall through to the wrapped env.
+            stats = {k: _rms(v) for k, v in vars(layer).items() if k in ("obs_rms", "ret_rms")}
+            out["vecnormalize"] = {**stats, "returns": _tensor(layer.returns)}
         if hasattr(layer, "_x") and layer._x is not None:  # VictimInTheLoop: the current x
             out["x"] = _tensor(layer._x)
         if isinstance(layer, DummyVecEnv):
@@ -143,8 +142,9 @@ def _set_venv_state(venv: VecEnv, state: dict) -> None:
     for layer in _wrappers(venv):
         if isinstance(layer, VecNormalize):
             s = state["vecnormalize"]
-            _set_rms(layer.obs_rms, s["obs_rms"])
-            _set_rms(layer.ret_rms, s["ret_rms"])
+            for name in ("obs_rms", "ret_rms"):
+                if name in s:
+                    _set_rms(vars(layer)[name], s[name])
             layer.returns = s["returns"].numpy()
         if hasattr(layer, "_x") and "x" in state:
             layer._x = state["x"].numpy()

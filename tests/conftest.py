@@ -1,54 +1,18 @@
 from __future__ import annotations
 
+import sys
+import types
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+from helpers import FAKE_CLASSES, FAKE_MODULE, TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ssmdp import demo
 from ssmdp.config import PPOSettings
 from ssmdp.ppo import build_ppo
 from ssmdp.victim import Victim, save_victim
-
-REPO = Path(__file__).resolve().parent.parent
-TASK = "Hopper-v5"
-
-
-def notebook_errors(path: Path) -> list:
-    """The error outputs of an executed notebook."""
-    import nbformat
-
-    nb = nbformat.read(path, as_version=4)
-    return [
-        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"
-    ]
-
-
-def run_stage_notebook(name: str, tmp_path: Path, params: dict | None = None, **parameters) -> Path:
-    """Execute ``notebooks/<name>.ipynb`` with papermill on ``params`` (default: tiny params for
-    ``TASK``); return the executed copy, asserting it has no error output."""
-    import papermill as pm
-
-    params_path = tmp_path / "params.yaml"
-    params_path.write_text(yaml.safe_dump(params or tiny_params()))
-    executed = tmp_path / f"{name}.ipynb"
-    pm.execute_notebook(
-        REPO / "notebooks" / f"{name}.ipynb",
-        executed,
-        parameters={"task": TASK, "params_path": str(params_path), **parameters},
-        kernel_name="python3",
-        progress_bar=False,
-    )
-    assert not notebook_errors(executed)
-    return executed
-
-
-def tiny_params(task: str = TASK) -> dict:
-    """The repo's params.yaml cut down to one task and a budget of seconds (a fresh copy each call)."""
-    return demo.tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()), task)
 
 
 @pytest.fixture(scope="session")
@@ -70,3 +34,34 @@ def victim_dir(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def victim(victim_dir) -> Victim:
     return Victim.load(victim_dir, TASK)
+
+
+@pytest.fixture
+def fake_module():
+    """Register the stand-ins under FAKE_MODULE while saving; gone again before anything loads."""
+    module = types.ModuleType(FAKE_MODULE)
+    saved = {}
+    for obj in FAKE_CLASSES:
+        saved[obj] = obj.__module__
+        obj.__module__ = FAKE_MODULE
+        setattr(module, obj.__name__, obj)
+    sys.modules[FAKE_MODULE] = module
+    yield
+    sys.modules.pop(FAKE_MODULE, None)
+    for obj, name in saved.items():
+        obj.__module__ = name
+
+
+@pytest.fixture(scope="session")
+def adversary(tmp_path_factory, victim):
+    """An untrained adversary artefact for ``victim``, loaded as the gate stage loads it."""
+    from ssmdp.attacks import OptimalAttack, write_adversary_manifest
+    from ssmdp.io import atomic_save
+    from ssmdp.mdp import SAMDP
+
+    out = tmp_path_factory.mktemp("adversary")
+    ppo = PPOSettings.model_validate(tiny_params()["adversary"]["ppo"])
+    model = build_ppo(ppo, SAMDP(make_vec_env(TASK, n_envs=1, seed=0), victim, 0.075), seed=0)
+    atomic_save(out / "model.zip", model.save)
+    write_adversary_manifest(out, TASK, victim, 0.075, model.policy)
+    return OptimalAttack.load(out, 0.075, victim)

@@ -21,7 +21,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from conftest import TASK, tiny_params
+from helpers import TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp import artefacts

@@ -9,8 +9,17 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import REPO, TASK, run_stage_notebook, tiny_params
-from test_atla import FAKE_MODULE, RELEASE, _checkpoint, _save, fake_module, needs_release  # noqa: F401
+from helpers import (
+    FAKE_MODULE,
+    RELEASE,
+    REPO,
+    TASK,
+    _checkpoint,
+    _save,
+    needs_release,
+    run_stage_notebook,
+    tiny_params,
+)
 
 from ssmdp.artefacts import victim_fingerprint
 from ssmdp.atla import load_atla_attack
@@ -23,7 +32,7 @@ EPS = 0.075
 
 
 @pytest.fixture
-def attack_file(tmp_path, fake_module):  # noqa: F811
+def attack_file(tmp_path, fake_module):
     path = _save(_checkpoint(attack=True), tmp_path / "attack-ppo-hopper.model")
     del sys.modules[FAKE_MODULE]  # loading must not need their code
     return path

@@ -15,11 +15,15 @@ import pandas as pd
 import pytest
 import torch
 import yaml
+from helpers import REPO, TASK, tiny_params
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
 
 from ssmdp.checkpoint import ENV_VAR
+from ssmdp.config import PPOSettings
+from ssmdp.ppo import SelectBest, build_ppo, learn
+from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import Victim
-
-from conftest import REPO, TASK, tiny_params
 
 TRAIN = """
 import sys, yaml
@@ -89,7 +93,9 @@ def test_killed_training_resumes_to_the_same_weights(tmp_path):
         np.testing.assert_array_equal(a, b)
     for name in ("normalizer.npz",):
         assert (tmp_path / "plain" / name).read_bytes() == (tmp_path / "killed" / name).read_bytes()
-    curves = [pd.read_csv(tmp_path / d / "curve.csv").drop(columns="wall_seconds") for d in ("plain", "killed")]
+    curves = [
+        pd.read_csv(tmp_path / d / "curve.csv").drop(columns="wall_seconds") for d in ("plain", "killed")
+    ]
     pd.testing.assert_frame_equal(*curves)
     assert torch.load(path, weights_only=True)["finished"]
 
@@ -103,3 +109,44 @@ def test_a_checkpoint_of_another_run_is_ignored(tmp_path, capsys):
     path.write_bytes(b"not a checkpoint")
     assert load_checkpoint(path, "this run") is None
     assert "unreadable" in capsys.readouterr().out
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def _gate_run(victim, adversary, interrupt_after: Path | None = None):
+    """A gate training as the gate stage sets it up: the SS-MDP, rewards normalized, observations
+    not. With ``interrupt_after``, the selection raises once that checkpoint is on disk, as a kill
+    at that moment would."""
+    venv = VecNormalize(
+        SSMDP(make_vec_env(TASK, n_envs=2, seed=3), victim, adversary, attack_cost=0.5),
+        norm_obs=False,
+        norm_reward=True,
+    )
+    settings = PPOSettings.model_validate(tiny_params()["gate"]["ppo"])
+    model = build_ppo(settings, venv, seed=3)
+
+    def evaluate(m) -> dict:
+        if interrupt_after is not None and _checkpoint_step(interrupt_after) > 0:
+            raise _Interrupt
+        return {"score": float(m.num_timesteps % 3)}
+
+    return model, SelectBest(256, evaluate, lambda m: None)
+
+
+def test_an_interrupted_gate_training_resumes_to_the_same_weights(tmp_path, monkeypatch, victim, adversary):
+    model, select = _gate_run(victim, adversary)
+    learn(model, 1024, select, "gate")
+    plain = [p.detach().clone() for p in model.policy.parameters()]
+
+    monkeypatch.setenv(ENV_VAR, str(tmp_path))
+    model, select = _gate_run(victim, adversary, interrupt_after=tmp_path / "gate.pt")
+    with pytest.raises(_Interrupt):
+        learn(model, 1024, select, "gate")
+    assert _checkpoint_step(tmp_path / "gate.pt") == 256
+    model, select = _gate_run(victim, adversary)
+    learn(model, 1024, select, "gate")
+    assert select._resumed and model.num_timesteps == 1024
+    for a, b in zip(plain, model.policy.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)

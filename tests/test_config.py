@@ -7,7 +7,7 @@ from typing import Any, get_args
 
 import pytest
 import yaml
-from conftest import REPO, tiny_params
+from helpers import REPO, tiny_params
 
 from ssmdp import demo
 from ssmdp.config import (

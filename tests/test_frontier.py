@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from conftest import REPO, TASK, run_stage_notebook
+from helpers import REPO, TASK, run_stage_notebook
 
 from ssmdp import frontier
 from ssmdp.config import parse_params

@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-from conftest import TASK, tiny_params
+from helpers import TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp.config import PPOSettings
@@ -84,21 +84,6 @@ def test_tentative_at_infinite_beta_is_clean_and_at_minus_infinity_is_full_time(
         low.returns, rollout(victim, TASK, seeds, adversary=Push(), n_envs=2).returns
     )
     assert high.summary()["attack_rate"] == 0.0 and low.summary()["attack_rate"] == 1.0
-
-
-@pytest.fixture(scope="module")
-def adversary(tmp_path_factory, victim):
-    """An untrained adversary artefact for ``victim``, loaded as the gate stage loads it."""
-    from ssmdp.attacks import OptimalAttack, write_adversary_manifest
-    from ssmdp.io import atomic_save
-    from ssmdp.mdp import SAMDP
-
-    out = tmp_path_factory.mktemp("adversary")
-    ppo = PPOSettings.model_validate(tiny_params()["adversary"]["ppo"])
-    model = build_ppo(ppo, SAMDP(make_vec_env(TASK, n_envs=1, seed=0), victim, 0.075), seed=0)
-    atomic_save(out / "model.zip", model.save)
-    write_adversary_manifest(out, TASK, victim, 0.075, model.policy)
-    return OptimalAttack.load(out, 0.075, victim)
 
 
 @pytest.mark.parametrize("show_delta", [False, True])

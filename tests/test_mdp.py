@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import TASK
+from helpers import TASK
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp.mdp import SAMDP

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import run_stage_notebook
+from helpers import run_stage_notebook
 
 from ssmdp.attacks import OptimalAttack
 

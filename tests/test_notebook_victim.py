@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import TASK, run_stage_notebook
+from helpers import TASK, run_stage_notebook
 
 from ssmdp.victim import Victim
 

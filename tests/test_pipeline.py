@@ -7,7 +7,7 @@ import json
 import pandas as pd
 import pytest
 import yaml
-from conftest import notebook_errors
+from helpers import notebook_errors
 
 from ssmdp.demo import dvc, scratch_copy, tiny_params
 from ssmdp.evaluate import METHODS

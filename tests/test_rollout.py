@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TASK
+from helpers import TASK
 
 from ssmdp.rollout import rollout
 

@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import TASK, tiny_params
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from helpers import TASK, tiny_params
 from torch import nn
 
 import ssmdp.rollout

@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from conftest import TASK
+from helpers import TASK
 
 from ssmdp.artefacts import sha256_file
 from ssmdp.io import read_json, write_json
