@@ -2,12 +2,13 @@
 #   make repro   — build .venv from environment.lock, install ssmdp, run the DVC pipeline
 #   make test    — same .venv, run the test suite
 #   make demo    — every stage on tiny settings in a scratch copy (/tmp/ssmdp-demo), a few minutes
+#   make metrics — every stage's metrics, one narrow table per stage kind
 #   make bench   — what the pipeline costs (benchmarks/results.json, .md); ~25 min on an idle machine
 PYTHON ?= python3
 VENV := .venv
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: repro test lint demo bench clean-venv
+.PHONY: repro test lint demo bench metrics clean-venv
 
 $(VENV)/.installed: environment.lock pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "ssmdp needs Python >= 3.11"'
@@ -24,6 +25,9 @@ test: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	python -m ssmdp.demo
+
+metrics: $(VENV)/.installed
+	python tools/metrics_table.py
 
 bench: $(VENV)/.installed
 	python benchmarks/bench.py

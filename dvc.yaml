@@ -68,6 +68,9 @@ stages:
             persist: true
             x: timesteps
             y: return_mean
+            title: ${item} — victim — selection return
+            x_label: env steps
+            y_label: return (selection episodes)
 
   adversary:
     foreach: ${tasks}
@@ -133,6 +136,10 @@ stages:
             persist: true
             x: timesteps
             y: return_mean
+            template: by_series
+            title: ${item} — Optimal Attack — victim's selection return, per scan run
+            x_label: env steps
+            y_label: return (selection episodes)
 
   sarsa:
     foreach: ${frame_attack_tasks}
@@ -232,6 +239,9 @@ stages:
             persist: true
             x: attack_rate
             y: return_mean
+            title: ${item} — TFA's beta sweep
+            x_label: attack rate
+            y_label: return (selection episodes)
 
   gate:
     foreach: ${frame_attack_tasks}
@@ -293,6 +303,9 @@ stages:
             persist: true
             x: timesteps
             y: return_mean
+            title: ${item} — gate — victim's selection return
+            x_label: env steps
+            y_label: return (selection episodes)
 
   frontier:
     foreach: ${gate.frontier.tasks}
@@ -354,10 +367,16 @@ stages:
         - executed/${item}/07_frontier.ipynb:
             cache: false
             persist: true
-      metrics:
+      plots:
         - data/${item}/frontier/points.csv:
             cache: false
             persist: true
+            template: scatter
+            x: attack_rate
+            y: return_mean
+            title: ${item} — OFA frontier (mean over seeds per attack cost)
+            x_label: attack rate
+            y_label: return (evaluation episodes)
 
   evaluate:
     foreach: ${frame_attack_tasks}
@@ -399,9 +418,6 @@ stages:
         - data/${item}/evaluate/episodes.csv:
             cache: false
             persist: true
-        - data/${item}/evaluate/curves.csv:
-            cache: false
-            persist: true
         - data/${item}/evaluate/returns.png:
             cache: false
             persist: true
@@ -412,6 +428,16 @@ stages:
         - data/${item}/evaluate/summary.json:
             cache: false
             persist: true
+      plots:
+        - data/${item}/evaluate/curves.csv:
+            cache: false
+            persist: true
+            template: by_series
+            x: attack_rate
+            y: return_mean
+            title: ${item} — return vs attack rate (random timing, TFA's beta sweep)
+            x_label: attack rate
+            y_label: return (evaluation episodes)
 
   report:
     cmd: python -m ssmdp.stage report notebooks/08_report.ipynb executed/08_report.ipynb

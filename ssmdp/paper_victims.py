@@ -45,6 +45,8 @@ def paper_victim_params(raw: dict, release: Path, tasks: list[str]) -> dict:
     """``raw`` (the repo's params.yaml) with ``tasks`` imported from the release directory."""
     raw = yaml.safe_load(yaml.safe_dump(raw))  # a deep copy
     raw["tasks"] = raw["frame_attack_tasks"] = list(tasks)
+    frontier = raw["gate"]["frontier"]
+    frontier["tasks"] = [t for t in frontier["tasks"] if t in tasks]
     raw["source"] = {t: {"atla": str((release / RELEASE_FILES[t]).resolve())} for t in tasks}
     return raw
 

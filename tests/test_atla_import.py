@@ -133,7 +133,13 @@ def test_paper_victims_run_imports_the_three_tasks_that_fit_v5(tmp_path):
     assert params.tasks == params.frame_attack_tasks == ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5"]
     for task, name in RELEASE_FILES.items():
         assert params.source[task] == AtlaSource(atla=str(tmp_path.resolve() / name))
-    assert params.gate == parse_params(raw).gate  # the rest: the repo's own paper-scale settings
+    assert params.gate.frontier.tasks == [
+        t for t in parse_params(raw).gate.frontier.tasks if t in RELEASE_FILES
+    ]
+    # the rest: the repo's own paper-scale settings
+    assert params.gate.model_dump(exclude={"frontier"}) == parse_params(raw).gate.model_dump(
+        exclude={"frontier"}
+    )
 
 
 def test_paper_victims_refuses_a_missing_release(tmp_path, monkeypatch):
