@@ -159,7 +159,9 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/rollout.py
+        - ssmdp/ibp.py
         - ssmdp/sarsa.py
+        - ssmdp/q_quality.py
         - ssmdp/sarsa_training.py
         - ssmdp/seeds.py
         - ssmdp/timing_signal.py
@@ -213,6 +215,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/rollout.py
+        - ssmdp/ibp.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
         - ssmdp/tentative.py
@@ -402,6 +405,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/rollout.py
+        - ssmdp/ibp.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
         - ssmdp/stats.py

@@ -36,13 +36,10 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ssmdp.config import SarsaSettings
+from ssmdp.ibp import interval_bounds
 from ssmdp.io import atomic_save
 from ssmdp.rollout import Adversary, Gate, Step, rollout
 from ssmdp.victim import CheckpointError, Victim
-
-#: comparable_states leaves out the states of a truncated episode whose missing tail (the reward after the
-#: time limit) would weigh more than this share of their return-to-go.
-TRUNCATION_TAIL = 0.01
 
 #: Rows of the training history: losses are averaged over windows of ``iterations / HISTORY_ROWS`` steps.
 HISTORY_ROWS = 100
@@ -52,7 +49,7 @@ class QNetwork(nn.Module):
     """Q′(x, a): ReLU MLP on ``concat(x, a)`` with a scalar output.
 
     The layers are one flat ``nn.Sequential`` (``self.net``) of Linear and ReLU, which is what
-    :func:`interval_bounds` walks.
+    :func:`ssmdp.ibp.interval_bounds` walks.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int]):
@@ -83,45 +80,6 @@ class QNetwork(nn.Module):
         upper = torch.cat([x, a + radius], dim=-1)
         lb, ub = interval_bounds(self.net, lower, upper)
         return lb.squeeze(-1), ub.squeeze(-1)
-
-
-def interval_bounds(net: nn.Sequential, lower: Tensor, upper: Tensor) -> tuple[Tensor, Tensor]:
-    """Bounds of ``net``'s output over the box ``lower ≤ input ≤ upper`` by interval propagation.
-
-    The box travels as centre ``c`` and radius ``r``: a Linear layer maps it to ``W·c + b ± |W|·r``
-    (exact for one affine map), a monotone activation maps the two ends. Sound for Linear, ReLU and
-    Tanh (nested Sequentials are walked); anything else is refused rather than bounded wrongly.
-    Differentiable, so the bounds can be trained on.
-    """
-    if lower.shape != upper.shape:
-        raise ValueError(
-            f"lower and upper must have one shape, got {tuple(lower.shape)} and {tuple(upper.shape)}"
-        )
-    if bool((lower > upper).any()):
-        raise ValueError("interval_bounds: lower exceeds upper somewhere")
-    centre, radius = (upper + lower) / 2, (upper - lower) / 2
-    centre, radius = _propagate(net, centre, radius)
-    return centre - radius, centre + radius
-
-
-def _propagate(net: nn.Sequential, centre: Tensor, radius: Tensor) -> tuple[Tensor, Tensor]:
-    if not isinstance(net, nn.Sequential):
-        raise TypeError(f"interval_bounds walks an nn.Sequential, got {type(net).__name__}")
-    for i, layer in enumerate(net):
-        if isinstance(layer, nn.Sequential):
-            centre, radius = _propagate(layer, centre, radius)
-        elif isinstance(layer, nn.Linear):
-            centre = F.linear(centre, layer.weight, layer.bias)
-            radius = F.linear(radius, layer.weight.abs())
-        elif isinstance(layer, nn.ReLU | nn.Tanh):
-            lo, hi = layer(centre - radius), layer(centre + radius)
-            centre, radius = (hi + lo) / 2, (hi - lo) / 2
-        else:
-            raise TypeError(
-                f"interval_bounds: layer {i} is a {type(layer).__name__}; "
-                "only Linear, ReLU and Tanh are bounded"
-            )
-    return centre, radius
 
 
 @dataclass(frozen=True)
@@ -329,100 +287,6 @@ def q_values(q: QNetwork, x: np.ndarray, a: np.ndarray) -> np.ndarray:
         raise ValueError(f"a must have shape ({len(x)}, {q.act_dim}), got {a.shape}")
     with torch.no_grad():
         return q(torch.as_tensor(x), torch.as_tensor(a)).numpy()
-
-
-def returns_to_go(transitions: Transitions, gamma: float) -> np.ndarray:
-    """Discounted return-to-go of each row within its episode (0 after the episode's last step)."""
-    out = np.zeros(len(transitions))
-    ends = transitions.episode_ends()
-    g = 0.0
-    for i in range(len(transitions) - 1, -1, -1):
-        g = transitions.reward[i] + (0.0 if ends[i] else gamma * g)
-        out[i] = g
-    return out
-
-
-def _truncation_horizon(gamma: float, horizon: int | None) -> int:
-    if not 0 < gamma < 1:
-        raise ValueError(f"gamma must be in (0, 1), got {gamma}")
-    if horizon is None:
-        return int(np.ceil(np.log(TRUNCATION_TAIL) / np.log(gamma)))
-    if horizon < 0:
-        raise ValueError(f"horizon must be >= 0, got {horizon}")
-    return horizon
-
-
-def comparable_states(transitions: Transitions, gamma: float, horizon: int | None = None) -> np.ndarray:
-    """Mask of the states whose measured discounted return-to-go G is a fair target for Q′.
-
-    The data are the victim's own deterministic transitions, so Q′(x, π(x)) = Q′(x, action). G of a
-    truncated episode misses the reward after the time limit, about γ^k of the return k steps before
-    it, while Q′ (which bootstraps through truncations) does not; so the last ``horizon`` steps of
-    every truncated episode are left out. The default, ⌈ln(TRUNCATION_TAIL) / ln γ⌉ (459 for γ = 0.99),
-    keeps that bias under 1 %: dropping only 1/(1 − γ) steps would leave up to e⁻¹ ≈ 37 % at the
-    boundary, which on a victim that never falls swamps Q′'s own error. Terminated episodes are kept
-    whole; an episode counts as truncated if its last row is not terminal.
-    """
-    horizon = _truncation_horizon(gamma, horizon)
-    keep = np.ones(len(transitions), dtype=bool)
-    ends = np.flatnonzero(transitions.episode_ends())
-    starts = np.concatenate([[0], ends[:-1] + 1])
-    for start, end in zip(starts, ends, strict=True):
-        if not transitions.terminal[end]:
-            keep[max(start, end + 1 - horizon) : end + 1] = False
-    return keep
-
-
-def q_comparison(
-    q: QNetwork, transitions: Transitions, gamma: float, horizon: int | None = None
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Q′(x, π(x)) and the measured discounted return-to-go G (both float64) on the
-    :func:`comparable_states` of ``transitions``, and the ``horizon`` used."""
-    horizon = _truncation_horizon(gamma, horizon)
-    keep = comparable_states(transitions, gamma, horizon)
-    if keep.sum() < 2:
-        raise ValueError(
-            f"q_quality: only {keep.sum()} states left after dropping the last {horizon} steps of "
-            "truncated episodes; collect longer or more episodes"
-        )
-    pred = q_values(q, transitions.x[keep], transitions.action[keep]).astype(np.float64)
-    return pred, returns_to_go(transitions, gamma)[keep], horizon
-
-
-def quality_of(pred: np.ndarray, g: np.ndarray, horizon: int) -> dict:
-    """The summary :func:`q_quality` reports, from a :func:`q_comparison`."""
-    return {
-        "pearson": _pearson(pred, g),
-        "spearman": _pearson(_ranks(pred), _ranks(g)),
-        "mae": float(np.abs(pred - g).mean()),
-        "bias": float((pred - g).mean()),
-        "n": len(pred),
-        "horizon": int(horizon),
-    }
-
-
-def q_quality(q: QNetwork, transitions: Transitions, gamma: float, horizon: int | None = None) -> dict:
-    """How well Q′(x, π(x)) tracks the measured discounted return-to-go G on the
-    :func:`comparable_states` of ``transitions``.
-
-    Returns:
-        ``pearson`` and ``spearman`` correlation of Q′ with G, ``mae`` = mean |Q′ − G|, ``bias`` =
-        mean (Q′ − G), ``n`` = states compared, and the ``horizon`` used.
-    """
-    return quality_of(*q_comparison(q, transitions, gamma, horizon))
-
-
-def _pearson(a: np.ndarray, b: np.ndarray) -> float:
-    a, b = a - a.mean(), b - b.mean()
-    denom = np.sqrt((a * a).sum() * (b * b).sum())
-    return float((a * b).sum() / denom) if denom > 0 else float("nan")
-
-
-def _ranks(v: np.ndarray) -> np.ndarray:
-    """Ranks from 0, ties sharing their mean rank (as Spearman's coefficient needs)."""
-    _, inverse, counts = np.unique(v, return_inverse=True, return_counts=True)
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return (first + (counts - 1) / 2)[inverse]
 
 
 def save_q(q: QNetwork, path: str | Path) -> Path:

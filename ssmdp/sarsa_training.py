@@ -17,7 +17,8 @@ from ssmdp.behaviour import GaussianBehaviour, concatenate, policy_std
 from ssmdp.config import Params
 from ssmdp.gates import RandomGate, Tentative
 from ssmdp.io import atomic_save, write_json
-from ssmdp.sarsa import collect_transitions, fit_robust_sarsa, q_comparison, q_values, quality_of, save_q
+from ssmdp.q_quality import q_comparison, quality_of
+from ssmdp.sarsa import collect_transitions, fit_robust_sarsa, q_values, save_q
 from ssmdp.seeds import episode_seeds
 from ssmdp.timing_signal import TimingSignal, measure
 from ssmdp.victim import Victim

@@ -16,18 +16,15 @@ from torch import nn
 import ssmdp.rollout
 from ssmdp.config import ConfigError, SarsaSettings, parse_params
 from ssmdp.rollout import rollout
+from ssmdp.ibp import interval_bounds
+from ssmdp.q_quality import comparable_states, q_comparison, quality_of, ranks, returns_to_go
 from ssmdp.sarsa import (
     QNetwork,
     Transitions,
-    _ranks,
     collect_transitions,
-    comparable_states,
     fit_robust_sarsa,
-    interval_bounds,
     load_q,
-    q_quality,
     q_values,
-    returns_to_go,
     save_q,
 )
 from ssmdp.victim import CheckpointError
@@ -256,6 +253,11 @@ def test_transitions_check_their_rows():
 # --- q_quality ------------------------------------------------------------------------------------
 
 
+def q_quality(q, transitions, gamma, horizon=None) -> dict:
+    """The sarsa stage's on-policy check, as its metrics report it."""
+    return quality_of(*q_comparison(q, transitions, gamma, horizon))
+
+
 class _Lookup(QNetwork):
     """A Q′ that reads its value from a table indexed by x (the row number), to check bookkeeping."""
 
@@ -301,7 +303,7 @@ def test_q_quality_on_a_fitted_chain_and_spearman_ties():
     assert res["n"] == 40 and res["pearson"] > 0.99 and res["spearman"] > 0.99
     with pytest.raises(ValueError, match="gamma"):
         q_quality(q, t, 1.0)
-    np.testing.assert_array_equal(_ranks(np.array([3.0, 1.0, 1.0, 2.0])), [3.0, 0.5, 0.5, 2.0])
+    np.testing.assert_array_equal(ranks(np.array([3.0, 1.0, 1.0, 2.0])), [3.0, 0.5, 0.5, 2.0])
 
 
 # --- q_values, checkpoints ------------------------------------------------------------------------

@@ -2,6 +2,7 @@ import sys
 import torch
 from torch import nn
 import ssmdp.sarsa as S
+from ssmdp.ibp import interval_bounds
 class AdvQ(nn.Module):
     def __init__(self, obs_dim, act_dim, hidden):
         super().__init__()
@@ -14,7 +15,7 @@ class AdvQ(nn.Module):
     def forward(self, x, a):
         return (self.v(x) + self.net(torch.cat([x,a],-1))).squeeze(-1)
     def action_bounds(self, x, a, radius):
-        lb, ub = S.interval_bounds(self.net, torch.cat([x,a-radius],-1), torch.cat([x,a+radius],-1))
+        lb, ub = interval_bounds(self.net, torch.cat([x,a-radius],-1), torch.cat([x,a+radius],-1))
         v = self.v(x)
         return (v+lb).squeeze(-1), (v+ub).squeeze(-1)
 S.QNetwork = AdvQ
