@@ -6,13 +6,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import FAKE_CLASSES, FAKE_MODULE, TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
 from ssmdp.config import PPOSettings
 from ssmdp.ppo import build_ppo
 from ssmdp.victim import Victim, save_victim
+
+from helpers import FAKE_CLASSES, FAKE_MODULE, TASK, tiny_params
 
 
 @pytest.fixture(scope="session")

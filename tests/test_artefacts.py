@@ -21,7 +21,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from helpers import TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp import artefacts
@@ -45,6 +44,8 @@ from ssmdp.ppo import build_ppo
 from ssmdp.sarsa import QNetwork, load_q, save_q
 from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import Victim, save_victim
+
+from helpers import TASK, tiny_params
 
 EPS = 0.075
 

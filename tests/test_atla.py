@@ -21,16 +21,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from helpers import (
-    FAKE_MODULE,
-    RELEASE,
-    CallsForeignFunction,
-    Exploit,
-    _checkpoint,
-    _mlp,
-    _save,
-    needs_release,
-)
 
 from ssmdp import atla
 from ssmdp.atla import (
@@ -42,6 +32,17 @@ from ssmdp.atla import (
 )
 from ssmdp.attacks import OptimalAttack
 from ssmdp.victim import CheckpointError, Victim
+
+from helpers import (
+    FAKE_MODULE,
+    RELEASE,
+    CallsForeignFunction,
+    Exploit,
+    _checkpoint,
+    _mlp,
+    _save,
+    needs_release,
+)
 
 # ---------------------------------------------------------------------------------------------
 # Synthetic checkpoints with their structure

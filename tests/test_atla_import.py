@@ -9,6 +9,14 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
+
+from ssmdp.artefacts import victim_fingerprint
+from ssmdp.atla import load_atla_attack
+from ssmdp.atla_import import import_adversary, import_victim
+from ssmdp.attacks import OptimalAttack
+from ssmdp.config import AtlaSource, ConfigError, parse_params
+from ssmdp.victim import CheckpointError, Victim
+
 from helpers import (
     FAKE_MODULE,
     RELEASE,
@@ -20,13 +28,6 @@ from helpers import (
     run_stage_notebook,
     tiny_params,
 )
-
-from ssmdp.artefacts import victim_fingerprint
-from ssmdp.atla import load_atla_attack
-from ssmdp.atla_import import import_adversary, import_victim
-from ssmdp.attacks import OptimalAttack
-from ssmdp.config import AtlaSource, ConfigError, parse_params
-from ssmdp.victim import CheckpointError, Victim
 
 EPS = 0.075
 

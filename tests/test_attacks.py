@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from helpers import TASK
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -13,6 +12,8 @@ from hypothesis.extra.numpy import arrays
 from ssmdp.attacks import OptimalAttack, RandomAttack
 from ssmdp.rollout import rollout
 from ssmdp.victim import CheckpointError
+
+from helpers import TASK
 
 
 class _Wild(torch.nn.Module):

@@ -15,7 +15,6 @@ import pandas as pd
 import pytest
 import torch
 import yaml
-from helpers import REPO, TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -24,6 +23,8 @@ from ssmdp.config import PPOSettings
 from ssmdp.ppo import SelectBest, build_ppo, learn
 from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import Victim
+
+from helpers import REPO, TASK, tiny_params
 
 TRAIN = """
 import sys, yaml

@@ -7,7 +7,6 @@ from typing import Any, get_args
 
 import pytest
 import yaml
-from helpers import REPO, tiny_params
 
 from ssmdp import demo
 from ssmdp.config import (
@@ -20,6 +19,8 @@ from ssmdp.config import (
 )
 from ssmdp.ppo import with_overrides
 from ssmdp.seeds import episode_seeds
+
+from helpers import REPO, tiny_params
 
 NAN, INF = math.nan, math.inf
 DELETE = object()  # as a value of `mutate`: remove the key

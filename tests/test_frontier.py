@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from helpers import REPO, TASK, run_stage_notebook
 
 from ssmdp import frontier
 from ssmdp.config import parse_params
 from ssmdp.demo import tiny_params
+
+from helpers import REPO, TASK, run_stage_notebook
 
 
 @pytest.fixture(scope="module")

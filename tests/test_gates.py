@@ -6,7 +6,6 @@ import itertools
 
 import numpy as np
 import pytest
-from helpers import TASK, tiny_params
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp.config import PPOSettings
@@ -16,6 +15,8 @@ from ssmdp.ppo import build_ppo
 from ssmdp.rollout import rollout
 from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import CheckpointError
+
+from helpers import TASK, tiny_params
 
 
 class Push:

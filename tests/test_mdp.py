@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import TASK
 from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp.mdp import SAMDP
 from ssmdp.ss_mdp import SSMDP
+
+from helpers import TASK
 
 
 class Spy:

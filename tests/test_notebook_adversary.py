@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 
 import pytest
-from helpers import run_stage_notebook
 
 from ssmdp.attacks import OptimalAttack
+
+from helpers import run_stage_notebook
 
 
 @pytest.mark.slow

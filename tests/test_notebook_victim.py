@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 
 import pytest
-from helpers import TASK, run_stage_notebook
 
 from ssmdp.victim import Victim
+
+from helpers import TASK, run_stage_notebook
 
 
 @pytest.mark.slow

@@ -7,10 +7,11 @@ import json
 import pandas as pd
 import pytest
 import yaml
-from helpers import notebook_errors
 
 from ssmdp.demo import dvc, scratch_copy, tiny_params
 from ssmdp.evaluate import METHODS
+
+from helpers import notebook_errors
 
 TASK = "Hopper-v5"
 NOTEBOOKS = [

@@ -5,9 +5,10 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from helpers import TASK
 
 from ssmdp.rollout import rollout
+
+from helpers import TASK
 
 
 def test_same_seeds_same_returns_different_seeds_differ(victim):

@@ -10,14 +10,13 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-from helpers import TASK, tiny_params
 from torch import nn
 
 import ssmdp.rollout
 from ssmdp.config import ConfigError, SarsaSettings, parse_params
-from ssmdp.rollout import rollout
 from ssmdp.ibp import interval_bounds
 from ssmdp.q_quality import comparable_states, q_comparison, quality_of, ranks, returns_to_go
+from ssmdp.rollout import rollout
 from ssmdp.sarsa import (
     QNetwork,
     Transitions,
@@ -28,6 +27,8 @@ from ssmdp.sarsa import (
     save_q,
 )
 from ssmdp.victim import CheckpointError
+
+from helpers import TASK, tiny_params
 
 
 def _settings(**override) -> SarsaSettings:

@@ -7,11 +7,12 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from helpers import TASK
 
 from ssmdp.artefacts import sha256_file
 from ssmdp.io import read_json, write_json
 from ssmdp.victim import MODEL_FILE, NORMALIZER_FILE, CheckpointError, SB3Actor, Victim
+
+from helpers import TASK
 
 
 def test_shapes_and_batching(victim):

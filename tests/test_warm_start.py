@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 import torch
-from helpers import TASK, run_stage_notebook, tiny_params
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -21,6 +20,8 @@ from ssmdp.ppo import build_ppo
 from ssmdp.rollout import rollout
 from ssmdp.victim import SB3Actor
 from ssmdp.warm_start import EffortPGD, distill
+
+from helpers import TASK, run_stage_notebook, tiny_params
 
 EPS = 0.075
 
