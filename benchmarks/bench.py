@@ -5,7 +5,7 @@
 
 One run measures everything and writes ``benchmarks/results.json`` and ``benchmarks/results.md`` (the
 table the README quotes). Each ratio is measured in this run: its cases alternate within every repeat
-(A B, B A, ...) and the medians are compared. Nothing is asserted: the targets of issue 16 are printed
+(A B, B A, ...) and the medians are compared. Nothing is asserted: the targets are printed
 next to what was measured. Both files name the machine (cores, CPU model, load average at start and
 end), the commit (``-dirty`` if tracked files differ from it) and the date; run it on an idle machine.
 
@@ -120,7 +120,7 @@ QUICK_GATE_PPO = {"n_steps": 64, "batch_size": 256}
 POOL_TIMEOUT_S = 900
 #: A no-op dvc repro is killed (and reported so) after this many seconds.
 DVC_TIMEOUT_S = 600
-#: The issue's targets: key → (comparison, value).
+#: The targets each figure is read against: key → (comparison, value).
 TARGETS = {
     "eval_vs_raw": (">=", 0.9),
     "eval_2core_vs_1core": (">=", 1.6),
@@ -307,9 +307,9 @@ def measure_raw(s: Sizes) -> dict:
 
 def measure_eval_vs_raw(s: Sizes) -> dict:
     """Per task: clean and attacked evaluation of ``s.episodes`` episodes (one slot each) against raw
-    stepping of the same vector env. A finished episode's slot keeps stepping until the longest is
-    done (``rollout``'s design), so ``slot_use`` = Σ lengths / (slots × longest) says how much of the
-    stepping counts; ``stepped_ratio`` is the ratio counting every slot's steps."""
+    stepping of the same vector env. A slot whose episode ended is no longer stepped, but the policies
+    still run on the whole batch until the longest episode ends: ``slot_use`` = Σ lengths / (slots ×
+    longest) is the share of the batched inference that counts."""
     from ssmdp.envs import make_rollout_envs
 
     out = {}
@@ -340,7 +340,6 @@ def measure_eval_vs_raw(s: Sizes) -> dict:
                 "env_steps_per_s": steps / wall,
                 "ratio": steps / wall / raw,
                 "slot_use": steps / (len(res.lengths) * longest),
-                "stepped_ratio": len(res.lengths) * longest / wall / raw,
             }
         row["make_rollout_envs_s"] = median(walls["make_envs"])
         out[task] = row
@@ -1018,18 +1017,17 @@ def md_eval(r: dict) -> str:
             f"{a['env_steps_per_s']:,.0f} ({a['ratio']:.2f})",
             f"{a['mean_length']:.0f}",
             f"{a['slot_use']:.2f}",
-            f"{a['stepped_ratio']:.2f}",
             f"{e['make_rollout_envs_s']:.2f}",
         ])  # fmt: skip
     header = ["task", "mj_step (as env steps)", "raw vector env", "clean loop", "attacked loop",
-              "attacked mean length", "slot use", "stepped ratio", "make envs s"]  # fmt: skip
+              "attacked mean length", "slot use", "make envs s"]  # fmt: skip
     return "\n".join([
         f"## The evaluation loop against raw stepping ({r['sizes']['episodes']} episodes, one slot each)",
         "",
         "Env steps/s counted as the sum of episode lengths; in brackets, over the raw vector env (random "
         "actions). `mj_step`: MuJoCo alone, divided by the frame skip. Slot use: Σ lengths / (slots × "
-        "longest episode), the share of the stepping that counts (a slot whose episode ended keeps "
-        "stepping until the longest ends). Stepped ratio: the loop counting every slot's steps. The "
+        "longest episode), the share of the batched policy inference that counts (a slot whose episode "
+        "ended is not stepped, but the policies still see the whole batch until the longest ends). The "
         "rollout's timing includes making and closing its envs (last column).",
         "",
         table(header, rows),
