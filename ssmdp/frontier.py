@@ -14,6 +14,7 @@ episodes.
 from __future__ import annotations
 
 import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -166,7 +167,8 @@ def summarize(
 
 def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) -> pd.DataFrame:
     """The ``frontier`` stage: train the grid, summarize, write ``points.csv``, ``episodes.csv`` and
-    ``runs.csv`` (one row a run) to ``out_dir``; each run's gate is in ``out_dir/gates/<run>/``."""
+    ``runs.csv`` (one row a run) to ``out_dir``; each run's gate is in ``out_dir/gates/<run>/``,
+    and ``gates/`` holds no other run's."""
     from ssmdp.io import atomic_save
 
     out_dir = Path(out_dir)
@@ -189,4 +191,9 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     atomic_save(out_dir / "runs.csv", lambda p: runs.to_csv(p, index=False))
     atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
     atomic_save(out_dir / "points.csv", lambda p: points.to_csv(p, index=False))
+    # Gates of an earlier grid (other costs or seeds) are no part of this frontier.
+    current = {r.name for r in grid(task, params)}
+    for stale in (out_dir / "gates").iterdir():
+        if stale.is_dir() and stale.name not in current:
+            shutil.rmtree(stale)
     return points

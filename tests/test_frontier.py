@@ -64,3 +64,24 @@ def test_ray_grid_equals_the_same_runs_in_sequence(made, tmp_path):
     assert (points["ci_low"] <= points["return_mean"]).all() and (
         points["return_mean"] <= points["ci_high"]
     ).all()
+
+
+def test_the_frontier_keeps_only_the_gates_of_its_grid(made, tmp_path, monkeypatch):
+    _, params = made
+    gates = tmp_path / "frontier" / "gates"
+    (gates / "lambda=9-seed=1").mkdir(parents=True)  # a run of an earlier grid
+
+    def fake_grid(task, p, data_dir, out_dir):
+        results = []
+        for r in frontier.grid(task, p):
+            (out_dir / r.name).mkdir(parents=True, exist_ok=True)
+            results.append(
+                {"attack_cost": r.attack_cost, "seed": r.seed, "returns": [1.0], "attack_rates": [0.5]}
+                | {"selection_return": 1.0, "best_timesteps": 0, "wall_seconds": 0.0}
+            )
+        return results
+
+    monkeypatch.setattr(frontier, "run_grid", fake_grid)
+    monkeypatch.setattr(frontier, "summarize", lambda *a: (frontier.pd.DataFrame(), frontier.pd.DataFrame()))
+    frontier.frontier_task(TASK, params, tmp_path, tmp_path / "frontier")
+    assert sorted(p.name for p in gates.iterdir()) == sorted(r.name for r in frontier.grid(TASK, params))
