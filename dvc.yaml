@@ -113,6 +113,8 @@ stages:
         - adversary.selection_episodes
         - adversary.final_episodes
         - adversary.timesteps.${item}
+        - adversary.env_kwargs.${item}
+        - adversary.termination_penalty.${item}
       outs:
         - data/${item}/adversary/model.zip:
             cache: false

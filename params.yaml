@@ -123,6 +123,20 @@ adversary:
     iterations: 4000        # Adam steps per round, on all the states gathered so far
     learning_rate: 1.0e-3
     batch_size: 256
+  # Per task, keyword arguments of gymnasium.make for the env h trains in (e.g. Ant-v5's
+  # healthy_z_range); selection and evaluation use the task as registered.
+  env_kwargs:
+    Hopper-v5: {}
+    HalfCheetah-v5: {}
+    Walker2d-v5: {}
+    Ant-v5: {}
+  # Per task, reward units taken from h's training reward on a step whose episode terminates (a
+  # fall; not the time limit). 0: the SA-MDP as defined.
+  termination_penalty:
+    Hopper-v5: 0.0
+    HalfCheetah-v5: 0.0
+    Walker2d-v5: 0.0
+    Ant-v5: 0.0
   # Env steps between selection evaluations; seeds.adversary_selection episodes per selection
   # evaluation; seeds.evaluation episodes of the reported returns.
   eval_every: 100000

@@ -18,19 +18,33 @@ from pathlib import Path
 import pandas as pd
 import torch
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from ssmdp.artefacts import MODEL_FILE, policy_spec
 from ssmdp.attacks import OptimalAttack, evaluate_adversary, write_adversary_manifest
 from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save
-from ssmdp.mdp import SAMDP
+from ssmdp.mdp import SAMDP, TerminationPenalty
 from ssmdp.ppo import SelectBest, build_ppo, learn, with_overrides
 from ssmdp.rollout import rollout
 from ssmdp.seeds import episode_seeds
 from ssmdp.victim import SB3Actor, Victim
 from ssmdp.warm_start import EffortPGD, distill
+
+
+def attacker_env(task: str, params: Params, n_envs: int, victim: Victim) -> VecEnv:
+    """The SA-MDP h trains in: the task made with ``adversary.env_kwargs``, and, if
+    ``adversary.termination_penalty`` is set, the penalty on terminations."""
+    s = params.adversary
+    try:
+        raw = make_vec_env(task, n_envs=n_envs, seed=params.seeds.train, env_kwargs=dict(s.env_kwargs[task]))
+    except TypeError as err:  # gymnasium's own message for a keyword the task does not take
+        raise ValueError(f"adversary.env_kwargs.{task}: {err}") from None
+    env: VecEnv = SAMDP(raw, victim, params.epsilon[task])
+    if s.termination_penalty[task] > 0:
+        env = TerminationPenalty(env, s.termination_penalty[task])
+    return env
 
 
 def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: str | Path) -> dict:
@@ -63,7 +77,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
             print(f"[scan] run {i}: {override}", flush=True)
             # Rewards (−r) are normalized for PPO's sake; the observation x is already normalized.
             venv = VecNormalize(
-                SAMDP(make_vec_env(task, n_envs=ppo.n_envs, seed=params.seeds.train), victim, eps),
+                attacker_env(task, params, ppo.n_envs, victim),
                 norm_obs=False,
                 norm_reward=True,
                 gamma=ppo.gamma,

@@ -129,7 +129,8 @@ def _venv_state(venv: VecEnv) -> dict:
             # would fall through to the wrapped env.
             stats = {k: _rms(v) for k, v in vars(layer).items() if k in ("obs_rms", "ret_rms")}
             out["vecnormalize"] = {**stats, "returns": _tensor(layer.returns)}
-        if hasattr(layer, "_x") and layer._x is not None:  # VictimInTheLoop: the current x
+        # vars(), here and below: a VecEnvWrapper's attribute lookup falls through to the env it wraps.
+        if vars(layer).get("_x") is not None:  # VictimInTheLoop: the current x
             out["x"] = _tensor(layer._x)
         if isinstance(layer, DummyVecEnv):
             out["envs"] = [_gym_env_state(e) for e in layer.envs]
@@ -146,7 +147,7 @@ def _set_venv_state(venv: VecEnv, state: dict) -> None:
                 if name in s:
                     _set_rms(vars(layer)[name], s[name])
             layer.returns = s["returns"].numpy()
-        if hasattr(layer, "_x") and "x" in state:
+        if "_x" in vars(layer) and "x" in state:
             layer._x = state["x"].numpy()
         if isinstance(layer, DummyVecEnv):
             for env, s in zip(layer.envs, state["envs"], strict=True):
@@ -215,17 +216,20 @@ def fingerprint(model: PPO, what: str, timesteps: int) -> str:
         h.update(name.encode())
         h.update(t.detach().cpu().numpy().tobytes())
     for layer in _wrappers(model.get_env()):
-        victim = getattr(layer, "victim", None)
+        own = vars(layer)
+        victim = own.get("victim")
         if victim is not None:
             h.update(str(getattr(victim, "fingerprint", None)).encode())
             for p in victim.actor.parameters() if hasattr(victim, "actor") else []:
                 h.update(p.detach().cpu().numpy().tobytes())
-        for attr in ("epsilon", "attack_cost", "show_delta"):
-            if hasattr(layer, attr):
-                h.update(f"{attr}={getattr(layer, attr)}".encode())
-        adversary = getattr(layer, "adversary", None)
+        for attr in ("epsilon", "attack_cost", "show_delta", "penalty"):
+            if attr in own:
+                h.update(f"{type(layer).__name__}.{attr}={own[attr]}".encode())
+        adversary = own.get("adversary")
         if adversary is not None:
             h.update(str(getattr(adversary, "sha256", None)).encode())
+        if isinstance(layer, DummyVecEnv):  # the task and how it was made (adversary.env_kwargs)
+            h.update(repr(layer.envs[0].unwrapped.spec).encode())
     return h.hexdigest()
 
 

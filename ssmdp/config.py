@@ -61,6 +61,8 @@ NonNegativeEpisodeCount = Annotated[int, Field(ge=0, le=SEED_SPAN)]
 #: Distinct tasks, at least one.
 TaskList = Annotated[list[Task], Field(min_length=1), AfterValidator(_distinct)]
 PPOValue = bool | int | float | str | list[int]
+#: A keyword argument of ``gymnasium.make`` as YAML can give it (finite numbers only).
+EnvKwarg = bool | int | float | str | list[float]
 
 
 class ConfigError(ValueError):
@@ -252,6 +254,14 @@ class AdversarySettings(_Strict):
     )
     final_episodes: EpisodeCount = Field(description="seeds.evaluation episodes for the reported return")
     timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each scan run")
+    env_kwargs: dict[Task, dict[str, EnvKwarg]] = Field(
+        description="per task, keyword arguments of gymnasium.make for the env h trains in; selection "
+        "and evaluation always use the task as registered"
+    )
+    termination_penalty: dict[Task, NonNegativeFloat] = Field(
+        description="per task, reward units taken from h's training reward on a step that ends the "
+        "victim's episode by termination (not at the time limit); 0 is the SA-MDP itself"
+    )
 
     @model_validator(mode="after")
     def _scan_valid(self) -> AdversarySettings:
@@ -438,6 +448,8 @@ class Params(_Strict):
             ("adversary", "scan"): self.adversary.scan,
             ("adversary", "timesteps"): self.adversary.timesteps,
             ("adversary", "warm_start"): self.adversary.warm_start,
+            ("adversary", "env_kwargs"): self.adversary.env_kwargs,
+            ("adversary", "termination_penalty"): self.adversary.termination_penalty,
             ("gate", "timesteps"): self.gate.timesteps,
         }
         per_frontier_task = {

@@ -81,3 +81,28 @@ class SAMDP(VictimInTheLoop):
 
     def _victim_input(self, x, actions):
         return x + self.epsilon * np.clip(actions, -1.0, 1.0).astype(np.float32), np.zeros(len(x))
+
+
+class TerminationPenalty(VecEnvWrapper):
+    """Takes ``penalty`` from the reward of every step that ends an episode by termination.
+
+    Steps that end at the time limit (SB3's ``TimeLimit.truncated``) are not penalized. On a task
+    whose episodes end when the body falls, an attacker trained with a penalty must do its damage
+    while keeping the victim up rather than by ending the episode early.
+    """
+
+    def __init__(self, venv: VecEnv, penalty: float):
+        if not penalty >= 0:
+            raise ValueError(f"the termination penalty must be >= 0, got {penalty}")
+        super().__init__(venv)
+        self.penalty = float(penalty)
+
+    def reset(self) -> np.ndarray:
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, reward, done, infos = self.venv.step_wait()
+        terminated = np.array(
+            [d and not info.get("TimeLimit.truncated", False) for d, info in zip(done, infos, strict=True)]
+        )
+        return obs, (reward - self.penalty * terminated).astype(np.float32), done, infos

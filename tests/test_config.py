@@ -111,6 +111,16 @@ BAD = [
     ("gate.frontier.timesteps.Walker2d-v5", DELETE, "gate.frontier.timesteps", "no value for Walker2d-v5"),
     ("gate.timesteps.Hopper-v5", DELETE, "gate.timesteps", "no value for Hopper-v5"),
     ("adversary.warm_start.Ant-v5", 1, "adversary.warm_start.Ant-v5", "boolean"),
+    ("adversary.termination_penalty.Ant-v5", -1.0, "adversary.termination_penalty.Ant-v5", "greater"),
+    ("adversary.termination_penalty.Ant-v5", INF, "adversary.termination_penalty.Ant-v5", "finite"),
+    (
+        "adversary.env_kwargs.Ant-v5",
+        {"healthy_z_range": [-INF, INF]},
+        "adversary.env_kwargs.Ant-v5",
+        "finite",
+    ),
+    ("adversary.env_kwargs.Ant-v5", {"ctrl": {"nested": 1}}, "adversary.env_kwargs.Ant-v5.ctrl", ""),
+    ("adversary.env_kwargs.Ant-v5", [1.0], "adversary.env_kwargs.Ant-v5", "dictionary"),
     ("source.Hopper-v5", "download", "source.Hopper-v5", ""),
     # epsilon in (0, 1)
     ("epsilon.Hopper-v5", 0.0, "epsilon.Hopper-v5", "greater than 0"),

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.env_util import make_vec_env
 
-from ssmdp.mdp import SAMDP
+from ssmdp.mdp import SAMDP, TerminationPenalty
 from ssmdp.ss_mdp import SSMDP
 
 from helpers import TASK
@@ -51,6 +51,39 @@ def test_samdp_reward_is_minus_r_and_victim_sees_x_plus_eps_a(victim):
         np.testing.assert_allclose(reward, -r, rtol=1e-6)
         np.testing.assert_array_equal(done, d)
         x = x_next
+
+
+@pytest.mark.parametrize(
+    "kwargs, ends",
+    [
+        ({"healthy_z_range": (1.3, 2.0)}, "fall"),  # the torso starts at z = 1.25: every step is a fall
+        ({"max_episode_steps": 5}, "time limit"),  # too soon to fall: every episode ends at the limit
+    ],
+)
+def test_termination_penalty_charges_falls_only(victim, kwargs, ends):
+    penalty = 7.0
+    plain = SAMDP(make_vec_env(TASK, n_envs=3, seed=3, env_kwargs=kwargs), victim, 0.3)
+    charged = TerminationPenalty(
+        SAMDP(make_vec_env(TASK, n_envs=3, seed=3, env_kwargs=kwargs), victim, 0.3), penalty
+    )
+    plain.reset(), charged.reset()
+    rng = np.random.default_rng(0)
+    n_done = 0
+    for _ in range(20):
+        a = rng.uniform(-1, 1, size=(3, 11)).astype(np.float32)
+        _, r, done, infos = plain.step(a)
+        _, r_charged, done_charged, _ = charged.step(a)
+        np.testing.assert_array_equal(done, done_charged)
+        assert all(
+            i.get("TimeLimit.truncated", False) == (ends == "time limit")
+            for i, d in zip(infos, done, strict=True)
+            if d
+        )
+        np.testing.assert_allclose(r_charged, r - penalty * done * (ends == "fall"), rtol=1e-6)
+        n_done += done.sum()
+    assert n_done > 0
+    with pytest.raises(ValueError, match="penalty"):
+        TerminationPenalty(plain, -1.0)
 
 
 def test_samdp_refuses_bad_input(victim):
@@ -128,3 +161,23 @@ def test_ssmdp_constant_gate_reproduces_clean_and_full_time_episodes(victim, g):
     assert res.attack_rates[0] == g
     other = rollout(victim, TASK, [seed], adversary=_Push(), gate=Never() if g else Always(), n_envs=1)
     assert other.returns[0] != pytest.approx(res.returns[0], rel=1e-3), "the adversary must matter here"
+
+
+def test_attacker_env_is_made_with_env_kwargs_and_names_a_bad_one(victim):
+    from ssmdp.adversary_training import attacker_env
+    from ssmdp.config import parse_params
+
+    from helpers import tiny_params
+
+    raw = tiny_params()
+    raw["adversary"]["env_kwargs"][TASK] = {"max_episode_steps": 5}
+    raw["adversary"]["termination_penalty"][TASK] = 2.0
+    env = attacker_env(TASK, parse_params(raw), 2, victim)
+    assert isinstance(env, TerminationPenalty) and env.penalty == 2.0
+    env.reset()
+    dones = [env.step(np.zeros((2, 11), dtype=np.float32))[2] for _ in range(5)]
+    assert dones[-1].all() and not any(d.any() for d in dones[:-1])  # the 5-step limit holds
+
+    raw["adversary"]["env_kwargs"][TASK] = {"no_such_argument": 1}
+    with pytest.raises(ValueError, match=f"adversary.env_kwargs.{TASK}"):
+        attacker_env(TASK, parse_params(raw), 2, victim)
