@@ -251,20 +251,23 @@ class Checkpointer(BaseCallback):
         super().__init__()
         self.path, self.every, self.key = path, every, key
         self.selection, self.artefacts = selection, [Path(a) for a in artefacts]
-        self._last = -1
+        self._last = 0  # env step of the last checkpoint (or of the start, fresh or resumed)
+
+    def _on_training_start(self) -> None:
+        self._last = self.model.num_timesteps
 
     def _on_step(self) -> bool:
         return True
 
     def _on_rollout_start(self) -> None:
-        if self.num_timesteps - max(self._last, 0) >= self.every and self.num_timesteps != self._last:
+        if self.model.num_timesteps - self._last >= self.every:
             self.save(finished=False)
 
     def _on_training_end(self) -> None:
         self.save(finished=True)
 
     def save(self, finished: bool) -> None:
-        self._last = self.num_timesteps
+        self._last = self.model.num_timesteps
         state = {
             "key": self.key,
             "finished": finished,
