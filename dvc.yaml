@@ -323,6 +323,8 @@ stages:
         - data/${item}/victim/manifest.json
         - data/${item}/adversary/model.zip
         - data/${item}/adversary/manifest.json
+        - data/${item}/gate/model.zip
+        - data/${item}/gate/manifest.json
         - ssmdp/artefacts.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
@@ -354,6 +356,7 @@ stages:
         - gate.frontier.attack_costs.${item}
         - gate.frontier.train_seeds
         - gate.frontier.timesteps.${item}
+        - gate.frontier.start
         - evaluate.episodes
         - evaluate.bootstrap_reps
       outs:

@@ -38,6 +38,7 @@ seeds:
   timing_control: 800000    # seeds of the random-timing gates' RNGs (not episodes)
   evaluation: 900000
   sarsa_diagnostic: 1000000 # episodes on which the timing signal of Q' is measured
+  sarsa_branches: 1100000   # episodes of the side experiment on paired one-step branches
 
 # Parallel episodes in every evaluation rollout (one batched forward pass per step).
 rollout_envs: 16
@@ -239,6 +240,9 @@ gate:
       HalfCheetah-v5: 200000
       Walker2d-v5: 200000
       Ant-v5: 200000
+    # Where every frontier run starts: `untrained` (P(attack) = init_attack_prob, ≈ OA) or
+    # `table1_gate` (the gate stage's trained gate, λ = attack_cost, actor and critic).
+    start: table1_gate
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:

@@ -105,6 +105,9 @@ class Seeds(_Strict):
         description="the evaluation episodes of every method, used for nothing else"
     )
     sarsa_diagnostic: NonNegativeInt = Field(description="episodes on which Q′'s timing signal is measured")
+    sarsa_branches: NonNegativeInt = Field(
+        description="episodes of the side experiment fitting the one-step gap on paired branches"
+    )
 
     @model_validator(mode="after")
     def _apart(self) -> Seeds:
@@ -367,6 +370,10 @@ class FrontierSettings(_Strict):
         description="the PPO seeds of every frontier run"
     )
     timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each frontier run")
+    start: Literal["untrained", "table1_gate"] = Field(
+        description="where every frontier run starts: the untrained gate biased towards attacking, or "
+        "Table 1's gate (data/<task>/gate, trained with gate.attack_cost)"
+    )
 
 
 class GateSettings(_Strict):

@@ -1,7 +1,8 @@
 """The Optimal Frame Attack's rate–damage frontier: gates trained at several attack costs λ and seeds.
 
 Each run is :func:`ssmdp.gate_training.train_gate` with ``gate.attack_cost = λ``, its own PPO seed
-and ``gate.frontier.timesteps``, kept at its best on the ``seeds.gate_selection`` episodes as the
+and ``gate.frontier.timesteps``, started from Table 1's gate or from the untrained gate
+(``gate.frontier.start``) and kept at its best on the ``seeds.gate_selection`` episodes as the
 Table 1 gate is; then it is evaluated on the evaluation episodes. Runs are independent and
 seeded, so they execute as Ray tasks — every local core by default, an existing cluster when
 ``RAY_ADDRESS`` is set — and give the same numbers wherever they ran.
@@ -63,7 +64,8 @@ def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_d
     torch.set_num_threads(params.torch_threads)
     p = run_params(params, task, run)
     data = Path(data_dir)
-    metrics = train_gate(task, p, data / "victim", data / "adversary", out_dir)
+    start = data / "gate" if params.gate.frontier.start == "table1_gate" else None
+    metrics = train_gate(task, p, data / "victim", data / "adversary", out_dir, start_from=start)
     victim = Victim.load(data / "victim", task)
     adversary = OptimalAttack.load(data / "adversary", params.epsilon[task], victim)
     gate = LearnedGate.load(Path(out_dir), victim, params.gate.show_delta, adversary)

@@ -3,7 +3,8 @@
 With λ = 0 the gate that always attacks *is* the Optimal Attack, so a good gate can only be
 stronger. Training therefore starts next to it — the last layer's bias puts P(g = 1) at
 ``gate.init_attack_prob`` — and the checkpoint kept is the best on the ``seeds.gate_selection``
-episodes, the untrained start (≈ OA) included.
+episodes, the untrained start (≈ OA) included. A gate with λ > 0 may instead start from a trained
+gate (``start_from``), e.g. Table 1's, and then trades attacked steps for return from there.
 """
 
 from __future__ import annotations
@@ -71,10 +72,22 @@ def save_gate(
 
 
 def train_gate(
-    task: str, params: Params, victim_dir: str | Path, adversary_dir: str | Path, out_dir: str | Path
+    task: str,
+    params: Params,
+    victim_dir: str | Path,
+    adversary_dir: str | Path,
+    out_dir: str | Path,
+    start_from: str | Path | None = None,
 ) -> dict:
     """Train the gate; write ``model.zip``, ``manifest.json``, ``metrics.json`` and ``curve.csv`` to
-    ``out_dir``."""
+    ``out_dir``.
+
+    Args:
+        start_from: a gate artefact (for the same victim, adversary and ``show_delta``) whose
+            policy — actor and critic — training starts from, with a fresh optimizer; default: the
+            untrained policy with P(attack) = ``gate.init_attack_prob``. Either start is scored
+            and can be the gate kept.
+    """
     check_task(task)
     torch.set_num_threads(params.torch_threads)
     s = params.gate
@@ -95,7 +108,16 @@ def train_gate(
         gamma=s.ppo.gamma,
     )
     model = build_ppo(s.ppo, venv, seed=seed)
-    bias_towards_attack(model.policy, s.init_attack_prob)
+    if start_from is None:
+        bias_towards_attack(model.policy, s.init_attack_prob)
+    else:
+        start = LearnedGate.load(start_from, victim, s.show_delta, adversary)
+        try:
+            model.policy.load_state_dict(start.policy.state_dict())
+        except RuntimeError as err:  # another net_arch: missing, unexpected or misshapen weights
+            raise CheckpointError(
+                f"{start_from}: the gate to start from does not fit gate.ppo: {err}"
+            ) from None
 
     def evaluate(m) -> dict:
         gate = LearnedGate(m.policy, s.show_delta)
@@ -110,7 +132,7 @@ def train_gate(
             "attack_rate": summary["attack_rate"],
         }
 
-    # The untrained gate is scored too, so the kept checkpoint is never worse than the start (≈ OA).
+    # The start is scored too, so the kept checkpoint is never worse than it (untrained: ≈ OA).
     select = SelectBest(
         s.eval_every,
         evaluate,

@@ -5,11 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 import yaml
 
-from ssmdp import frontier
+from ssmdp import frontier, gate_training
+from ssmdp.attacks import OptimalAttack
 from ssmdp.config import parse_params
 from ssmdp.demo import tiny_params
+from ssmdp.gates import LearnedGate
+from ssmdp.victim import CheckpointError, Victim
 
 from helpers import REPO, TASK, run_stage_notebook
 
@@ -24,6 +28,7 @@ def made(tmp_path_factory, victim_dir):
         "attack_costs": {TASK: [0.0, 5.0]},
         "train_seeds": [1, 2],
         "timesteps": {TASK: 128},
+        "start": "untrained",
     }
     raw["evaluate"]["episodes"] = 2
     (root / "victim").symlink_to(victim_dir)
@@ -85,3 +90,52 @@ def test_the_frontier_keeps_only_the_gates_of_its_grid(made, tmp_path, monkeypat
     monkeypatch.setattr(frontier, "summarize", lambda *a: (frontier.pd.DataFrame(), frontier.pd.DataFrame()))
     frontier.frontier_task(TASK, params, tmp_path, tmp_path / "frontier")
     assert sorted(p.name for p in gates.iterdir()) == sorted(r.name for r in frontier.grid(TASK, params))
+
+
+class _Started(Exception):
+    pass
+
+
+def _start_weights(monkeypatch, params, root, out, start_from=None) -> dict:
+    """The gate policy's weights at the moment its training starts."""
+    seen = {}
+
+    def stop_at_start(model, *args, **kwargs):
+        seen.update({k: v.clone() for k, v in model.policy.state_dict().items()})
+        raise _Started  # nothing after the start is under test
+
+    monkeypatch.setattr(gate_training, "learn", stop_at_start)
+    with pytest.raises(_Started):
+        gate_training.train_gate(
+            TASK, params, root / "victim", root / "adversary", out, start_from=start_from
+        )
+    monkeypatch.undo()
+    return seen
+
+
+def test_a_gate_can_start_from_a_trained_gate(made, tmp_path, monkeypatch):
+    root, params = made
+    trained = params.model_copy(update={"seeds": params.seeds.model_copy(update={"train": 7})})
+    gate_training.train_gate(TASK, trained, root / "victim", root / "adversary", tmp_path / "table1")
+    victim = Victim.load(root / "victim", TASK)
+    adversary = OptimalAttack.load(root / "adversary", params.epsilon[TASK], victim)
+    table1 = LearnedGate.load(tmp_path / "table1", victim, params.gate.show_delta, adversary)
+    table1 = table1.policy.state_dict()
+
+    started = _start_weights(monkeypatch, params, root, tmp_path / "a", start_from=tmp_path / "table1")
+    assert started.keys() == table1.keys()
+    for name, weights in table1.items():
+        assert torch.equal(started[name], weights), name
+    untrained = _start_weights(monkeypatch, params, root, tmp_path / "b")
+    assert not all(torch.equal(untrained[k], table1[k]) for k in table1)
+
+
+def test_a_gate_of_another_shape_is_refused_as_a_start(made, tmp_path):
+    root, params = made
+    ppo = params.gate.ppo.model_copy(update={"net_arch": [8]})
+    other = params.model_copy(update={"gate": params.gate.model_copy(update={"ppo": ppo})})
+    gate_training.train_gate(TASK, other, root / "victim", root / "adversary", tmp_path / "small")
+    with pytest.raises(CheckpointError, match=r"does not fit gate\.ppo"):
+        gate_training.train_gate(
+            TASK, params, root / "victim", root / "adversary", tmp_path / "out", start_from=tmp_path / "small"
+        )
