@@ -216,6 +216,7 @@ stages:
         - ssmdp/envs.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -332,6 +333,7 @@ stages:
         - ssmdp/gate_training.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
@@ -409,6 +411,7 @@ stages:
         - ssmdp/evaluate.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -454,6 +457,7 @@ stages:
       - notebooks/08_report.ipynb
       - references/paper_table1.csv
       - ssmdp/io.py
+      - ssmdp/layout.py
       - ssmdp/report.py
       # The report reads every task's data/<task>/evaluate/ and data/<task>/frontier/points.csv.
       # DVC cannot list per-task files of a task list, so the dep is data/ as a whole; executed

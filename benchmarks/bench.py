@@ -46,11 +46,13 @@ from pathlib import Path
 
 import numpy as np
 
-# ssmdp, torch, SB3 and Ray are imported where they are used: a stage child (peak RSS) must load
-# only what its stage loads.
+from ssmdp import layout  # paths only: no torch
+
+# ssmdp's other modules, torch, SB3 and Ray are imported where they are used: a stage child (peak
+# RSS) must load only what its stage loads.
 
 REPO = Path(__file__).resolve().parent.parent
-DATA = REPO / "data"
+DATA = REPO / layout.DATA
 SCRATCH = Path("/tmp/ssmdp-bench")  # clones, grid outputs, stage outputs, --quick results
 #: Stage kinds whose peak RSS is measured (a frontier run: what one Ray worker of the frontier runs).
 RSS_KINDS = ("victim", "adversary", "sarsa", "tentative", "gate", "frontier_run", "evaluate", "report")

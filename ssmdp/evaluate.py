@@ -101,19 +101,20 @@ def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     from ssmdp.attacks import OptimalAttack
     from ssmdp.gates import LearnedGate, RandomGate, Tentative
     from ssmdp.io import atomic_save, read_json, write_json
+    from ssmdp.layout import BETA_FILE, CURVES_FILE, SUMMARY_FILE, SWEEP_FILE, TaskDirs
     from ssmdp.sarsa import load_q, q_values
     from ssmdp.seeds import episode_seeds
     from ssmdp.stats import paired_gain
 
     torch.set_num_threads(params.torch_threads)
-    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    dirs, out_dir = TaskDirs(Path(data_dir)), Path(out_dir)
     ev, n_envs = params.evaluate, params.rollout_envs
-    victim = Victim.load(data_dir / "victim", task)
-    adversary = OptimalAttack.load(data_dir / "adversary", params.epsilon[task], victim)
-    qnet = load_q(data_dir / "sarsa" / Q_FILE, victim=victim)
+    victim = Victim.load(dirs.victim, task)
+    adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
+    qnet = load_q(dirs.sarsa / Q_FILE, victim=victim)
     q = partial(q_values, qnet)
-    beta = read_json(data_dir / "tentative" / "beta.json")["beta"]
-    gate = LearnedGate.load(data_dir / "gate", victim, params.gate.show_delta, adversary)
+    beta = read_json(dirs.tentative / BETA_FILE)["beta"]
+    gate = LearnedGate.load(dirs.gate, victim, params.gate.show_delta, adversary)
     gates = {"optimal_attack": None, "tentative_frame": Tentative(q, victim, beta), "optimal_frame": gate}
     seeds = episode_seeds(params.seeds.evaluation, ev.episodes)
     results = evaluate_methods(victim, task, adversary, gates, seeds, n_envs)
@@ -125,7 +126,7 @@ def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     attacked = partial(rollout, victim, task, seeds, adversary=adversary, n_envs=n_envs)
     for i, p in enumerate(ev.random_rates):
         rows.append(boot("random", p, attacked(gate=RandomGate(p, seed=control_seed + 100 + i))))
-    betas = pd.read_csv(data_dir / "tentative" / "sweep.csv")["beta"]
+    betas = pd.read_csv(dirs.tentative / SWEEP_FILE)["beta"]
     for b in betas[np.isfinite(betas)]:
         rows.append(boot("tentative", float(b), attacked(gate=Tentative(q, victim, float(b)))))
     print(f"[evaluate] curves: {len(ev.random_rates)} random rates, {int(np.isfinite(betas).sum())} β")
@@ -145,6 +146,6 @@ def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     episodes = episodes[["method", "seed", "return", "length", "attack_rate"]]
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
-    atomic_save(out_dir / "curves.csv", lambda p: curves.to_csv(p, index=False))
-    write_json(out_dir / "summary.json", summary)
+    atomic_save(out_dir / CURVES_FILE, lambda p: curves.to_csv(p, index=False))
+    write_json(out_dir / SUMMARY_FILE, summary)
     return episodes, summary

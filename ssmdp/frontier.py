@@ -57,17 +57,18 @@ def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_d
     from ssmdp.attacks import OptimalAttack
     from ssmdp.gate_training import train_gate
     from ssmdp.gates import LearnedGate
+    from ssmdp.layout import TaskDirs
     from ssmdp.rollout import rollout
     from ssmdp.seeds import episode_seeds
     from ssmdp.victim import Victim
 
     torch.set_num_threads(params.torch_threads)
     p = run_params(params, task, run)
-    data = Path(data_dir)
-    start = data / "gate" if params.gate.frontier.start == "table1_gate" else None
-    metrics = train_gate(task, p, data / "victim", data / "adversary", out_dir, start_from=start)
-    victim = Victim.load(data / "victim", task)
-    adversary = OptimalAttack.load(data / "adversary", params.epsilon[task], victim)
+    dirs = TaskDirs(Path(data_dir))
+    start = dirs.gate if params.gate.frontier.start == "table1_gate" else None
+    metrics = train_gate(task, p, dirs.victim, dirs.adversary, out_dir, start_from=start)
+    victim = Victim.load(dirs.victim, task)
+    adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
     gate = LearnedGate.load(Path(out_dir), victim, params.gate.show_delta, adversary)
     seeds = episode_seeds(params.seeds.evaluation, params.evaluate.episodes)
     res = rollout(victim, task, seeds, adversary=adversary, gate=gate, n_envs=params.rollout_envs)
@@ -113,13 +114,14 @@ def summarize(
     at its mean rate on the same episodes. Returns (points, per-episode rows)."""
     from ssmdp.attacks import OptimalAttack
     from ssmdp.gates import RandomGate
+    from ssmdp.layout import TaskDirs
     from ssmdp.rollout import rollout
     from ssmdp.stats import interval, paired_gain
     from ssmdp.victim import Victim
 
-    data = Path(data_dir)
-    victim = Victim.load(data / "victim", task)
-    adversary = OptimalAttack.load(data / "adversary", params.epsilon[task], victim)
+    dirs = TaskDirs(Path(data_dir))
+    victim = Victim.load(dirs.victim, task)
+    adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
     reps, control_seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
     episodes = pd.DataFrame(
         [
@@ -172,6 +174,7 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     ``runs.csv`` (one row a run) to ``out_dir``; each run's gate is in ``out_dir/gates/<run>/``,
     and ``gates/`` holds no other run's."""
     from ssmdp.io import atomic_save
+    from ssmdp.layout import POINTS_FILE
 
     out_dir = Path(out_dir)
     results = run_grid(task, params, data_dir, out_dir / "gates")
@@ -192,7 +195,7 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     )
     atomic_save(out_dir / "runs.csv", lambda p: runs.to_csv(p, index=False))
     atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
-    atomic_save(out_dir / "points.csv", lambda p: points.to_csv(p, index=False))
+    atomic_save(out_dir / POINTS_FILE, lambda p: points.to_csv(p, index=False))
     # Gates of an earlier grid (other costs or seeds) are no part of this frontier.
     current = {r.name for r in grid(task, params)}
     for stale in (out_dir / "gates").iterdir():

@@ -29,6 +29,7 @@ import yaml
 from ssmdp.demo import REPO, dvc, scratch_copy
 from ssmdp.evaluate import METHODS
 from ssmdp.io import atomic_save
+from ssmdp.layout import DATA, SUMMARY_FILE, TaskDirs
 
 #: The released attack file of each task whose observations fit gymnasium's v5 task.
 RELEASE_FILES = {
@@ -55,7 +56,7 @@ def collect(run_dir: Path, tasks: list[str]) -> pd.DataFrame:
     """One row per task and method from the run's ``data/<task>/evaluate/summary.json``."""
     rows = []
     for task in tasks:
-        summary = json.loads((run_dir / "data" / task / "evaluate" / "summary.json").read_text())
+        summary = json.loads((TaskDirs.of(task, run_dir / DATA).evaluate / SUMMARY_FILE).read_text())
         methods = summary["methods"]
         rows += [{"task": task, "method": m, **{k: methods[m][k] for k in COLUMNS[2:]}} for m in METHODS]
     return pd.DataFrame(rows, columns=COLUMNS)
@@ -95,7 +96,7 @@ def main() -> None:
     shutil.copytree(dest / "executed", staging / "executed")
     # Every small artefact too (metrics, sweeps, episodes), but no model: the SB3 copies of the
     # released models are theirs, and stay out of the repo like the release itself.
-    shutil.copytree(dest / "data", staging / "data", ignore=shutil.ignore_patterns(*MODEL_FILES))
+    shutil.copytree(dest / DATA, staging / DATA, ignore=shutil.ignore_patterns(*MODEL_FILES))
     for name in ("table1.md", "table1.csv", "timing_gain.md", "timing_gain.csv", "frontier.csv", "fig2.png"):
         shutil.copy2(dest / "results" / name, staging / name)
     shutil.copy2(dest / "params.yaml", staging / "params.yaml")

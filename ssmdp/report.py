@@ -195,12 +195,14 @@ def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_cs
     """The ``report`` stage: Table 1 and the timing gains (markdown, CSV), Fig. 2 (PNG, and its data
     in ``frontier.csv``) and ``metrics.json`` in ``results_dir``. Returns the two tables and the figure."""
     from ssmdp.io import atomic_save, read_json, write_json
+    from ssmdp.layout import CURVES_FILE, POINTS_FILE, SUMMARY_FILE, TaskDirs
 
-    data_dir, results_dir = Path(data_dir), Path(results_dir)
+    results_dir = Path(results_dir)
     tasks = params.frame_attack_tasks
-    summaries = {t: read_json(data_dir / t / "evaluate" / "summary.json") for t in tasks}
-    curves = {t: pd.read_csv(data_dir / t / "evaluate" / "curves.csv") for t in tasks}
-    lambdas = {t: pd.read_csv(data_dir / t / "frontier" / "points.csv") for t in params.gate.frontier.tasks}
+    dirs = {t: TaskDirs.of(t, data_dir) for t in {*tasks, *params.gate.frontier.tasks}}
+    summaries = {t: read_json(dirs[t].evaluate / SUMMARY_FILE) for t in tasks}
+    curves = {t: pd.read_csv(dirs[t].evaluate / CURVES_FILE) for t in tasks}
+    lambdas = {t: pd.read_csv(dirs[t].frontier / POINTS_FILE) for t in params.gate.frontier.tasks}
     table_md, long = table1({t: s["methods"] for t, s in summaries.items()}, params.epsilon,
                             read_paper_table(paper_csv))  # fmt: skip
     gains_md, gains = timing_gains(summaries)

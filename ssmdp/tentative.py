@@ -134,18 +134,20 @@ def choose_beta(table: pd.DataFrame, rule: str, tolerance: float) -> dict:
 def search_beta(task: str, params, data_dir: str | Path, out_dir: str | Path) -> tuple[pd.DataFrame, dict]:
     """The ``tentative`` stage: load π, h and Q′ from ``data_dir``, sweep β on the search episodes,
     choose β*, and write ``sweep.csv`` and ``beta.json`` to ``out_dir``."""
+    from ssmdp.artefacts import Q_FILE
     from ssmdp.attacks import OptimalAttack
     from ssmdp.io import atomic_save, write_json
+    from ssmdp.layout import BETA_FILE, SWEEP_FILE, TaskDirs
     from ssmdp.sarsa import load_q, q_values
     from ssmdp.seeds import episode_seeds
 
     torch.set_num_threads(params.torch_threads)
-    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    dirs, out_dir = TaskDirs(Path(data_dir)), Path(out_dir)
     s = params.tentative
     check_quantiles(s.quantiles)
-    victim = Victim.load(data_dir / "victim", task)
-    adversary = OptimalAttack.load(data_dir / "adversary", params.epsilon[task], victim)
-    qnet = load_q(data_dir / "sarsa" / "q.pt", victim=victim)
+    victim = Victim.load(dirs.victim, task)
+    adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
+    qnet = load_q(dirs.sarsa / Q_FILE, victim=victim)
     seeds = episode_seeds(params.seeds.search, s.episodes)
     table = sweep(victim, task, adversary, partial(q_values, qnet), s.quantiles, seeds, params.rollout_envs)
     choice = {
@@ -156,6 +158,6 @@ def search_beta(task: str, params, data_dir: str | Path, out_dir: str | Path) ->
         "beta_grid": "quantiles of t(x) on clean search episodes",
     }
     out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_save(out_dir / "sweep.csv", lambda p: table.to_csv(p, index=False))
-    write_json(out_dir / "beta.json", choice)
+    atomic_save(out_dir / SWEEP_FILE, lambda p: table.to_csv(p, index=False))
+    write_json(out_dir / BETA_FILE, choice)
     return table, choice

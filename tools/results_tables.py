@@ -15,13 +15,14 @@ from pathlib import Path
 import pandas as pd
 
 from ssmdp.config import load_params
+from ssmdp.layout import DATA, TaskDirs
 from ssmdp.report import ROWS
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _load(task: str, stage: str) -> dict | None:
-    path = ROOT / "data" / task / stage / "metrics.json"
+    path = getattr(TaskDirs.of(task, ROOT / DATA), stage) / "metrics.json"
     return json.loads(path.read_text()) if path.is_file() else None
 
 
