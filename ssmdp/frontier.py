@@ -8,8 +8,10 @@ seeded, so they execute as Ray tasks — every local core by default, an existin
 ``RAY_ADDRESS`` is set — and give the same numbers wherever they ran.
 
 For every λ, the point is the mean return and attack rate over seeds × episodes with rliable's
-CI, and its timing gain is paired against random timing at the point's mean rate on the same
-episodes.
+CI. Its timing gain pairs every run, episode by episode, with random timing at *that run's* attack
+rate: seeds of one λ may settle at different rates, and the random-timing curve is far from linear
+in the rate, so a control at the seeds' mean rate would credit or blame the gate for the curve's
+bend (Jensen's inequality) rather than for its timing.
 """
 
 from __future__ import annotations
@@ -21,6 +23,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+#: Offset of the random-timing controls' RNG seeds within ``seeds.timing_control``, one per run in
+#: grid order (the evaluate stage's controls use the offsets below it, Robust Sarsa's from 1,000).
+CONTROL_GATE_SEED = 200
 
 
 @dataclass(frozen=True)
@@ -111,7 +117,8 @@ def summarize(
     task: str, params, results: list[dict], data_dir: str | Path
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per λ: the point (mean over seeds × episodes, CI) and its timing gain against random timing
-    at its mean rate on the same episodes. Returns (points, per-episode rows)."""
+    at each run's own rate on the same episodes. Returns (points, per-episode rows, with each
+    episode's control return beside the gate's)."""
     from ssmdp.attacks import OptimalAttack
     from ssmdp.gates import RandomGate
     from ssmdp.layout import TaskDirs
@@ -123,37 +130,46 @@ def summarize(
     victim = Victim.load(dirs.victim, task)
     adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
     reps, control_seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
-    episodes = pd.DataFrame(
-        [
+    rows = []
+    for k, r in enumerate(results):
+        gate = RandomGate(float(np.mean(r["attack_rates"])), seed=control_seed + CONTROL_GATE_SEED + k)
+        control = rollout(victim, task, r["episode_seeds"], adversary=adversary, gate=gate,
+                          n_envs=params.rollout_envs)  # fmt: skip
+        rows += [
             {
                 "attack_cost": r["attack_cost"],
                 "seed": r["seed"],
                 "episode_seed": s,
                 "return": ret,
                 "attack_rate": a,
+                "random_return": c,
+                "random_attack_rate": ca,
             }
-            for r in results
-            for s, ret, a in zip(r["episode_seeds"], r["returns"], r["attack_rates"], strict=True)
+            for s, ret, a, c, ca in zip(
+                r["episode_seeds"],
+                r["returns"],
+                r["attack_rates"],
+                control.returns,
+                control.attack_rates,
+                strict=True,
+            )
         ]
-    )
+    episodes = pd.DataFrame(rows)
     points = []
-    for i, (cost, group) in enumerate(episodes.groupby("attack_cost", sort=True)):
-        table = group.pivot(index="seed", columns="episode_seed", values="return")
-        rate = float(group["attack_rate"].mean())
-        gate = RandomGate(rate, seed=control_seed + 200 + i)
-        control = rollout(victim, task, list(table.columns), adversary=adversary, gate=gate,
-                          n_envs=params.rollout_envs)  # fmt: skip
-        est = interval(table.to_numpy(), reps, control_seed)
-        gain = paired_gain(table.to_numpy(), control.returns, reps, control_seed)
+    for cost, group in episodes.groupby("attack_cost", sort=True):
+        table = group.pivot(index="seed", columns="episode_seed", values="return").to_numpy()
+        controls = group.pivot(index="seed", columns="episode_seed", values="random_return").to_numpy()
+        est = interval(table, reps, control_seed)
+        gain = paired_gain(table, controls, reps, control_seed)
         points.append(
             {
                 "attack_cost": cost,
                 "seeds": len(table),
-                "attack_rate": rate,
+                "attack_rate": float(group["attack_rate"].mean()),
                 "return_mean": est["mean"],
                 "ci_low": est["ci_low"],
                 "ci_high": est["ci_high"],
-                "random_return_mean": float(control.returns.mean()),
+                "random_return_mean": float(controls.mean()),
                 "gain_mean": gain["mean"],
                 "gain_ci_low": gain["ci_low"],
                 "gain_ci_high": gain["ci_high"],
@@ -162,8 +178,8 @@ def summarize(
         )
         print(
             f"[frontier] λ={cost:g}: return {est['mean']:.1f} [{est['ci_low']:.1f}, {est['ci_high']:.1f}] "
-            f"@ {rate:.3f}; random there {control.returns.mean():.1f}; gain {gain['mean']:+.1f} "
-            f"[{gain['ci_low']:+.1f}, {gain['ci_high']:+.1f}]",
+            f"@ {points[-1]['attack_rate']:.3f}; random at each run's rate {controls.mean():.1f}; "
+            f"gain {gain['mean']:+.1f} [{gain['ci_low']:+.1f}, {gain['ci_high']:+.1f}]",
             flush=True,
         )
     return pd.DataFrame(points), episodes
@@ -179,6 +195,7 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     out_dir = Path(out_dir)
     results = run_grid(task, params, data_dir, out_dir / "gates")
     points, episodes = summarize(task, params, results, data_dir)
+    controls = episodes.groupby(["attack_cost", "seed"], sort=False)["random_return"].mean()
     runs = pd.DataFrame(
         [
             {
@@ -186,6 +203,7 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
                 "seed": r["seed"],
                 "attack_rate": float(np.mean(r["attack_rates"])),
                 "return_mean": float(np.mean(r["returns"])),
+                "random_return_mean": float(controls[r["attack_cost"], r["seed"]]),
                 "selection_return": r["selection_return"],
                 "best_timesteps": r["best_timesteps"],
                 "wall_seconds": r["wall_seconds"],

@@ -124,9 +124,11 @@ def frontier_gains(points: dict[str, pd.DataFrame]) -> str:
         "\nEach λ: gates trained with every seed of `gate.frontier.train_seeds` for "
         "`gate.frontier.timesteps` steps, evaluated on the evaluation episodes; the CIs are rliable's "
         "stratified bootstrap over the training seeds, the episodes as strata (so they say how much "
-        "the point moves with the seed, on these episodes); the gain is paired per episode against "
-        "random timing at the point's attack rate. Where every seed kept its untrained start "
-        "(always attack), the point is OA's and its CI has no width.\n"
+        "the point moves with the seed, on these episodes). The gain pairs each run, episode by "
+        "episode, with random timing at that run's own attack rate ('random timing there' is the mean "
+        "of those controls); P(more damage) compares the runs' episodes with their controls'. Where "
+        "every seed kept the gate it started from (`gate.frontier.start`), the point does not move "
+        "with the seed and its CI has no width.\n"
     )
     return "\n".join(lines) + "\n" + note
 

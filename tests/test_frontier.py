@@ -87,9 +87,57 @@ def test_the_frontier_keeps_only_the_gates_of_its_grid(made, tmp_path, monkeypat
         return results
 
     monkeypatch.setattr(frontier, "run_grid", fake_grid)
-    monkeypatch.setattr(frontier, "summarize", lambda *a: (frontier.pd.DataFrame(), frontier.pd.DataFrame()))
+
+    def fake_summarize(task, p, results, data_dir):
+        controls = [
+            {"attack_cost": r["attack_cost"], "seed": r["seed"], "random_return": 1.0} for r in results
+        ]
+        return frontier.pd.DataFrame(), frontier.pd.DataFrame(controls)
+
+    monkeypatch.setattr(frontier, "summarize", fake_summarize)
     frontier.frontier_task(TASK, params, tmp_path, tmp_path / "frontier")
     assert sorted(p.name for p in gates.iterdir()) == sorted(r.name for r in frontier.grid(TASK, params))
+
+
+def test_each_run_is_paired_with_random_timing_at_its_own_rate(made, monkeypatch):
+    """Seeds of one λ that settle at different rates each get their own control: a control at the
+    seeds' mean rate would measure the random-timing curve's bend, not the gates' timing."""
+    import ssmdp.gates
+
+    root, params = made
+    rates = []
+
+    class RecordingRandomGate(ssmdp.gates.RandomGate):
+        def __init__(self, p, seed):
+            rates.append((p, seed))
+            super().__init__(p, seed=seed)
+
+    monkeypatch.setattr(ssmdp.gates, "RandomGate", RecordingRandomGate)
+    seeds = [900_000, 900_001]
+    results = [
+        {
+            "attack_cost": 1.0,
+            "seed": 1,
+            "returns": [10.0, 20.0],
+            "attack_rates": [0.1, 0.3],
+            "episode_seeds": seeds,
+        },
+        {
+            "attack_cost": 1.0,
+            "seed": 2,
+            "returns": [30.0, 50.0],
+            "attack_rates": [0.9, 0.9],
+            "episode_seeds": seeds,
+        },
+    ]
+    points, episodes = frontier.summarize(TASK, params, results, root)
+    assert [p for p, _ in rates] == pytest.approx([0.2, 0.9])
+    assert len({s for _, s in rates}) == 2  # each control draws its own random timing
+    (point,) = points.to_dict("records")
+    assert point["attack_rate"] == pytest.approx(0.55)
+    paired = episodes["return"] - episodes["random_return"]
+    assert point["gain_mean"] == pytest.approx(paired.mean())
+    assert point["random_return_mean"] == pytest.approx(episodes["random_return"].mean())
 
 
 class _Started(Exception):

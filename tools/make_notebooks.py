@@ -360,8 +360,10 @@ Table 1's gate (λ = 0) or the untrained gate (≈ always attack) — and kept a
 evaluation episodes. The runs execute as Ray tasks: every core here, or the cluster at
 `RAY_ADDRESS`; each is seeded, so where it ran changes nothing.
 
-Each λ's point is the mean over seeds × episodes with rliable's 95 % CI; its timing gain is paired
-per episode against random timing at the point's attack rate.
+Each λ's point is the mean over seeds × episodes with rliable's 95 % CI. Its timing gain pairs each
+run, episode by episode, with random timing at that run's own attack rate (seeds of one λ may settle
+at different rates, and the random-timing curve bends, so a control at their mean rate would not be
+"the same rate" for any of them).
 
 Artefacts (`data/<task>/frontier/`): `points.csv`, `runs.csv`, `episodes.csv`, `gates/<run>/`
 (each run's gate artefact), `frontier.png`.""",
@@ -402,11 +404,12 @@ ax.errorbar(
     label="OFA at λ (95 % CI)",
 )
 ax.scatter(
-    points["attack_rate"],
-    points["random_return_mean"],
+    runs["attack_rate"],
+    runs["random_return_mean"],
+    s=12,
     marker="o",
     c="tab:gray",
-    label="random timing at that rate",
+    label="random timing at that run's rate",
 )
 for _, r in points.iterrows():
     ax.annotate(
