@@ -6,6 +6,11 @@ adversary:
     learning_rate: 0.001
     pgd_steps: 10
     rounds: 4
+  env_kwargs:
+    Ant-v5: {}
+    HalfCheetah-v5: {}
+    Hopper-v5: {}
+    Walker2d-v5: {}
   eval_every: 100000
   final_episodes: 50
   ppo:
@@ -40,6 +45,11 @@ adversary:
     - learning_rate: 0.0003
     - learning_rate: 0.0005
   selection_episodes: 10
+  termination_penalty:
+    Ant-v5: 0.0
+    HalfCheetah-v5: 0.0
+    Hopper-v5: 0.0
+    Walker2d-v5: 0.0
   timesteps:
     Ant-v5: 2500000
     HalfCheetah-v5: 2000000
@@ -56,7 +66,18 @@ epsilon:
   Hopper-v5: 0.075
   Walker2d-v5: 0.05
 evaluate:
+  bootstrap_reps: 2000
   episodes: 50
+  random_rates:
+  - 0.1
+  - 0.2
+  - 0.3
+  - 0.4
+  - 0.5
+  - 0.6
+  - 0.7
+  - 0.8
+  - 0.9
 frame_attack_tasks: &id001
 - Hopper-v5
 - HalfCheetah-v5
@@ -64,6 +85,38 @@ frame_attack_tasks: &id001
 gate:
   attack_cost: 0.0
   eval_every: 100000
+  frontier:
+    attack_costs:
+      Ant-v5:
+      - 0.3
+      - 1.0
+      - 3.0
+      HalfCheetah-v5:
+      - 0.5
+      - 1.0
+      - 2.0
+      Hopper-v5:
+      - 0.3
+      - 1.0
+      - 3.0
+      Walker2d-v5:
+      - 0.3
+      - 1.0
+      - 3.0
+    start: table1_gate
+    tasks:
+    - Hopper-v5
+    - HalfCheetah-v5
+    - Walker2d-v5
+    timesteps:
+      Ant-v5: 200000
+      HalfCheetah-v5: 200000
+      Hopper-v5: 200000
+      Walker2d-v5: 200000
+    train_seeds:
+    - 1
+    - 2
+    - 3
   init_attack_prob: 0.7
   ppo:
     activation: tanh
@@ -94,7 +147,19 @@ report:
   dpi: 150
 rollout_envs: 16
 sarsa:
+  attack_rates:
+  - 0.1
+  - 0.3
+  - 0.5
+  - 0.7
+  - 0.9
+  attacked_episodes: 20
   batch_size: 512
+  diagnostic:
+    episodes: 10
+    gamma: 0.99
+    horizon: 200
+    states: 200
   gamma: 0.99
   heldout_episodes: 10
   hidden:
@@ -104,16 +169,21 @@ sarsa:
   learning_rate: 0.001
   radius: 0.05
   ramp_fraction: 0.5
+  stochastic_episodes: 50
   target_update: 20
   train_episodes: 50
   weight: 0.1
 seeds:
   adversary_selection: 200000
+  confirmation: 700000
   distill: 600000
   evaluation: 900000
   gate_selection: 500000
   sarsa: 300000
+  sarsa_branches: 1100000
+  sarsa_diagnostic: 1000000
   search: 400000
+  timing_control: 800000
   train: 0
   victim_selection: 100000
 source:
