@@ -358,6 +358,7 @@ stages:
         - gate.frontier.attack_costs.${item}
         - gate.frontier.train_seeds
         - gate.frontier.timesteps.${item}
+        - gate.frontier.selection_episodes
         - gate.frontier.start
         - evaluate.episodes
         - evaluate.bootstrap_reps

@@ -235,11 +235,14 @@ gate:
       Walker2d-v5: [0.3, 1.0, 3.0]
       Ant-v5: [0.3, 1.0, 3.0]
     train_seeds: [1, 2, 3]  # PPO seeds of every frontier run (one run per seed and cost)
-    timesteps:              # per task, env steps of each frontier run
-      Hopper-v5: 200000
+    timesteps:              # per task, env steps of each frontier run (why Hopper's are longer:
+      Hopper-v5: 600000     # docs/results.md, "The OFA frontier")
       HalfCheetah-v5: 200000
       Walker2d-v5: 200000
       Ant-v5: 200000
+    # seeds.gate_selection episodes per selection evaluation of every frontier run (episodes; why
+    # more than Table 1's gate: docs/results.md, "The OFA frontier").
+    selection_episodes: 200
     # Where every frontier run starts: `untrained` (P(attack) = init_attack_prob, ≈ OA) or
     # `table1_gate` (the gate stage's trained gate, λ = attack_cost, actor and critic).
     start: table1_gate

@@ -494,7 +494,7 @@ def grid_params(s: Sizes):
         f"gate.frontier.attack_costs.{t}": list(s.grid_costs),
         "gate.frontier.train_seeds": list(s.grid_seeds),
         f"gate.frontier.timesteps.{t}": s.grid_steps,
-        "gate.selection_episodes": s.grid_episodes,
+        "gate.frontier.selection_episodes": s.grid_episodes,
         "evaluate.episodes": s.grid_episodes,
     }
     if s.quick:

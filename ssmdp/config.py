@@ -370,6 +370,9 @@ class FrontierSettings(_Strict):
         description="the PPO seeds of every frontier run"
     )
     timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each frontier run")
+    selection_episodes: EpisodeCount = Field(
+        description="seeds.gate_selection episodes per selection evaluation of every frontier run"
+    )
     start: Literal["untrained", "table1_gate"] = Field(
         description="where every frontier run starts: the untrained gate biased towards attacking, or "
         "Table 1's gate (data/<task>/gate, trained with gate.attack_cost)"

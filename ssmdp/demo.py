@@ -67,6 +67,7 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
             "attack_costs": {task: [0.5]},
             "train_seeds": [1],
             "timesteps": {task: 256},
+            "selection_episodes": 2,
             "start": raw["gate"]["frontier"]["start"],
         }
     if "evaluate" in raw:

@@ -2,8 +2,9 @@
 
 Each run is :func:`ssmdp.gate_training.train_gate` with ``gate.attack_cost = λ``, its own PPO seed
 and ``gate.frontier.timesteps``, started from Table 1's gate or from the untrained gate
-(``gate.frontier.start``) and kept at its best on the ``seeds.gate_selection`` episodes as the
-Table 1 gate is; then it is evaluated on the evaluation episodes. Runs are independent and
+(``gate.frontier.start``) and kept at its best on ``gate.frontier.selection_episodes`` of the
+``seeds.gate_selection`` episodes, as the Table 1 gate is; then it is evaluated on the evaluation
+episodes. Runs are independent and
 seeded, so they execute as Ray tasks — every local core by default, an existing cluster when
 ``RAY_ADDRESS`` is set — and give the same numbers wherever they ran.
 
@@ -11,7 +12,7 @@ For every λ, the point is the mean return and attack rate over seeds × episode
 CI. Its timing gain pairs every run, episode by episode, with random timing at *that run's* attack
 rate: seeds of one λ may settle at different rates, and the random-timing curve is far from linear
 in the rate, so a control at the seeds' mean rate would credit or blame the gate for the curve's
-bend (Jensen's inequality) rather than for its timing.
+bend rather than for its timing.
 """
 
 from __future__ import annotations
@@ -48,9 +49,15 @@ def grid(task: str, params) -> list[FrontierRun]:
 
 
 def run_params(params, task: str, run: FrontierRun):
-    """``params`` as one frontier run sees them: its λ, its seed and the frontier's timesteps."""
+    """``params`` as one frontier run sees them: its λ, its seed, the frontier's timesteps and
+    selection episodes."""
+    f = params.gate.frontier
     gate = params.gate.model_copy(
-        update={"attack_cost": run.attack_cost, "timesteps": {task: params.gate.frontier.timesteps[task]}}
+        update={
+            "attack_cost": run.attack_cost,
+            "timesteps": {task: f.timesteps[task]},
+            "selection_episodes": f.selection_episodes,
+        }
     )
     seeds = params.seeds.model_copy(update={"train": run.seed})
     return params.model_copy(update={"gate": gate, "seeds": seeds})

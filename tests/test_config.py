@@ -88,6 +88,7 @@ BAD = [
     ("adversary.final_episodes", SEED_SPAN + 1, "adversary.final_episodes", ""),
     ("adversary.selection_episodes", SEED_SPAN + 1, "adversary.selection_episodes", ""),
     ("gate.selection_episodes", SEED_SPAN + 1, "gate.selection_episodes", ""),
+    ("gate.frontier.selection_episodes", SEED_SPAN + 1, "gate.frontier.selection_episodes", ""),
     ("tentative.episodes", SEED_SPAN + 1, "tentative.episodes", ""),
     ("evaluate.episodes", SEED_SPAN + 1, "evaluate.episodes", ""),
     ("sarsa.diagnostic.episodes", SEED_SPAN + 1, "sarsa.diagnostic.episodes", ""),

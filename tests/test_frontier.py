@@ -28,6 +28,7 @@ def made(tmp_path_factory, victim_dir):
         "attack_costs": {TASK: [0.0, 5.0]},
         "train_seeds": [1, 2],
         "timesteps": {TASK: 128},
+        "selection_episodes": 3,
         "start": "untrained",
     }
     raw["evaluate"]["episodes"] = 2
@@ -42,6 +43,7 @@ def test_grid_is_every_cost_with_every_seed(made):
     assert [(r.attack_cost, r.seed) for r in runs] == [(0.0, 1), (0.0, 2), (5.0, 1), (5.0, 2)]
     p = frontier.run_params(params, TASK, runs[3])
     assert p.gate.attack_cost == 5.0 and p.seeds.train == 2 and p.gate.timesteps == {TASK: 128}
+    assert p.gate.selection_episodes == 3 != params.gate.selection_episodes
     assert params.gate.attack_cost == 0.0  # the original is untouched
 
 

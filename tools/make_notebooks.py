@@ -355,9 +355,9 @@ atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));
 The SS-MDP's reward −r − λ·g charges λ per attacked step, so a larger λ makes the gate attack less
 often. For each λ of `gate.frontier.attack_costs` and each PPO seed of `gate.frontier.train_seeds`,
 a gate is trained for `gate.frontier.timesteps` steps — from the start `gate.frontier.start` names:
-Table 1's gate (λ = 0) or the untrained gate (≈ always attack) — and kept at its best on the
-`seeds.gate_selection` episodes by the λ objective, the start included, then evaluated on the
-evaluation episodes. The runs execute as Ray tasks: every core here, or the cluster at
+Table 1's gate (λ = 0) or the untrained gate (≈ always attack) — and kept at its best on
+`gate.frontier.selection_episodes` of the `seeds.gate_selection` episodes by the λ objective, the
+start included, then evaluated on the evaluation episodes. The runs execute as Ray tasks: every core here, or the cluster at
 `RAY_ADDRESS`; each is seeded, so where it ran changes nothing.
 
 Each λ's point is the mean over seeds × episodes with rliable's 95 % CI. Its timing gain pairs each
