@@ -122,7 +122,8 @@ def frontier_gains(points: dict[str, pd.DataFrame]) -> str:
             )
     note = (
         "\nEach λ: gates trained with every seed of `gate.frontier.train_seeds` for "
-        "`gate.frontier.timesteps` steps, evaluated on the evaluation episodes; the CIs are rliable's "
+        "`gate.frontier.timesteps` steps, kept at its best on `gate.frontier.selection_episodes` "
+        "selection episodes, evaluated on the evaluation episodes; the CIs are rliable's "
         "stratified bootstrap over the training seeds, the episodes as strata (so they say how much "
         "the point moves with the seed, on these episodes). The gain pairs each run, episode by "
         "episode, with random timing at that run's own attack rate ('random timing there' is the mean "
