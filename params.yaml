@@ -235,10 +235,12 @@ gate:
       Walker2d-v5: [0.3, 1.0, 3.0]
       Ant-v5: [0.3, 1.0, 3.0]
     train_seeds: [1, 2, 3]  # PPO seeds of every frontier run (one run per seed and cost)
-    timesteps:              # per task, env steps of each frontier run (why Hopper's are longer:
-      Hopper-v5: 600000     # docs/results.md, "The OFA frontier")
+    # Per task, env steps of each frontier run (why Hopper's and Walker2d's are longer:
+    # docs/results.md, "The OFA frontier").
+    timesteps:
+      Hopper-v5: 600000
       HalfCheetah-v5: 200000
-      Walker2d-v5: 200000
+      Walker2d-v5: 600000
       Ant-v5: 200000
     # seeds.gate_selection episodes per selection evaluation of every frontier run (episodes; why
     # more than Table 1's gate: docs/results.md, "The OFA frontier").
