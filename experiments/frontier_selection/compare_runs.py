@@ -1,0 +1,49 @@
+"""Per λ, the mean over seeds of each frontier run's best selection score, at two commits.
+
+python experiments/frontier_selection/compare_runs.py <task> <commit A> <commit B>
+"""
+
+import io
+import json
+import subprocess
+import sys
+
+import pandas as pd
+
+
+def show(commit: str, path: str) -> str:
+    return subprocess.check_output(["git", "show", f"{commit}:{path}"], text=True)
+
+
+def best_scores(task: str, commit: str) -> pd.DataFrame:
+    runs = pd.read_csv(io.StringIO(show(commit, f"data/{task}/frontier/runs.csv")))
+    rows = []
+    for cost, seed in zip(runs.attack_cost, runs.seed, strict=True):
+        run_dir = f"data/{task}/frontier/gates/lambda={cost:g}-seed={seed}"
+        curve = pd.read_csv(io.StringIO(show(commit, f"{run_dir}/curve.csv")))
+        best = curve.loc[curve.score.idxmin()]
+        rows.append(
+            {
+                "attack_cost": cost,
+                "seed": seed,
+                "score": best.score,
+                "rate": best.attack_rate,
+                "step": int(best.timesteps),
+                "last_step": int(curve.timesteps.max()),
+                "selection_episodes": json.loads(show(commit, f"{run_dir}/metrics.json"))["selection"][
+                    "episodes"
+                ],
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+task, a, b = sys.argv[1:4]
+pd.set_option("display.width", 200)
+for commit in (a, b):
+    d = best_scores(task, commit)
+    print(f"== {task} at {commit}: every run's best selection checkpoint")
+    print(d.to_string(index=False))
+table = pd.DataFrame({c: best_scores(task, c).groupby("attack_cost").score.mean() for c in (a, b)})
+print(f"== {task}: mean best selection score per λ (lower is better for the attacker)")
+print(table.round(1).to_string())
