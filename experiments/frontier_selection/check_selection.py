@@ -11,6 +11,7 @@ import torch
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import load_params
 from ssmdp.gates import LearnedGate
+from ssmdp.layout import TaskDirs
 from ssmdp.rollout import rollout
 from ssmdp.seeds import episode_seeds
 from ssmdp.victim import Victim
@@ -19,9 +20,10 @@ data, run, base, n = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3]), int(sys.a
 task = data.name
 params = load_params("params.yaml")
 torch.set_num_threads(params.torch_threads)
-victim = Victim.load(data / "victim", task)
-adversary = OptimalAttack.load(data / "adversary", params.epsilon[task], victim)
-gate = LearnedGate.load(data / "frontier" / "gates" / run, victim, params.gate.show_delta, adversary)
+dirs = TaskDirs(data)
+victim = Victim.load(dirs.victim, task)
+adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
+gate = LearnedGate.load(dirs.frontier / "gates" / run, victim, params.gate.show_delta, adversary)
 res = rollout(
     victim, task, episode_seeds(base, n), adversary=adversary, gate=gate, n_envs=params.rollout_envs
 )

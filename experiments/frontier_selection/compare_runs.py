@@ -10,6 +10,8 @@ import sys
 
 import pandas as pd
 
+from ssmdp.frontier import FrontierRun
+
 
 def show(commit: str, path: str) -> str:
     return subprocess.check_output(["git", "show", f"{commit}:{path}"], text=True)
@@ -19,7 +21,7 @@ def best_scores(task: str, commit: str) -> pd.DataFrame:
     runs = pd.read_csv(io.StringIO(show(commit, f"data/{task}/frontier/runs.csv")))
     rows = []
     for cost, seed in zip(runs.attack_cost, runs.seed, strict=True):
-        run_dir = f"data/{task}/frontier/gates/lambda={cost:g}-seed={seed}"
+        run_dir = f"data/{task}/frontier/gates/{FrontierRun(cost, seed).name}"
         curve = pd.read_csv(io.StringIO(show(commit, f"{run_dir}/curve.csv")))
         best = curve.loc[curve.score.idxmin()]
         rows.append(
@@ -40,10 +42,10 @@ def best_scores(task: str, commit: str) -> pd.DataFrame:
 
 task, a, b = sys.argv[1:4]
 pd.set_option("display.width", 200)
-for commit in (a, b):
-    d = best_scores(task, commit)
+scores = {commit: best_scores(task, commit) for commit in (a, b)}
+for commit, d in scores.items():
     print(f"== {task} at {commit}: every run's best selection checkpoint")
     print(d.to_string(index=False))
-table = pd.DataFrame({c: best_scores(task, c).groupby("attack_cost").score.mean() for c in (a, b)})
+table = pd.DataFrame({c: d.groupby("attack_cost").score.mean() for c, d in scores.items()})
 print(f"== {task}: mean best selection score per λ (lower is better for the attacker)")
 print(table.round(1).to_string())
