@@ -239,9 +239,9 @@ gate:
     # docs/results.md, "The OFA frontier").
     timesteps:
       Hopper-v5: 600000
-      HalfCheetah-v5: 200000
+      HalfCheetah-v5: 600000
       Walker2d-v5: 600000
-      Ant-v5: 200000
+      Ant-v5: 600000
     # seeds.gate_selection episodes per selection evaluation of every frontier run (episodes; why
     # more than Table 1's gate: docs/results.md, "The OFA frontier").
     selection_episodes: 200
