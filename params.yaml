@@ -235,8 +235,7 @@ gate:
       Walker2d-v5: [0.3, 1.0, 3.0]
       Ant-v5: [0.3, 1.0, 3.0]
     train_seeds: [1, 2, 3]  # PPO seeds of every frontier run (one run per seed and cost)
-    # Per task, env steps of each frontier run (why Hopper's and Walker2d's are longer:
-    # docs/results.md, "The OFA frontier").
+    # Per task, env steps of each frontier run (why 600 k: docs/results.md, "The OFA frontier").
     timesteps:
       Hopper-v5: 600000
       HalfCheetah-v5: 600000

@@ -357,7 +357,8 @@ often. For each λ of `gate.frontier.attack_costs` and each PPO seed of `gate.fr
 a gate is trained for `gate.frontier.timesteps` steps — from the start `gate.frontier.start` names:
 Table 1's gate (λ = 0) or the untrained gate (≈ always attack) — and kept at its best on
 `gate.frontier.selection_episodes` of the `seeds.gate_selection` episodes by the λ objective, the
-start included, then evaluated on the evaluation episodes. The runs execute as Ray tasks: every core here, or the cluster at
+start included, then evaluated on the evaluation episodes. The runs execute as Ray tasks: \
+every core here, or the cluster at
 `RAY_ADDRESS`; each is seeded, so where it ran changes nothing.
 
 Each λ's point is the mean over seeds × episodes with rliable's 95 % CI. Its timing gain pairs each
