@@ -11,6 +11,7 @@ import sys
 import pandas as pd
 
 from ssmdp.frontier import FrontierRun
+from ssmdp.layout import TaskDirs
 
 
 def show(commit: str, path: str) -> str:
@@ -18,10 +19,11 @@ def show(commit: str, path: str) -> str:
 
 
 def best_scores(task: str, commit: str) -> pd.DataFrame:
-    runs = pd.read_csv(io.StringIO(show(commit, f"data/{task}/frontier/runs.csv")))
+    frontier = TaskDirs.of(task).frontier
+    runs = pd.read_csv(io.StringIO(show(commit, (frontier / "runs.csv").as_posix())))
     rows = []
     for cost, seed in zip(runs.attack_cost, runs.seed, strict=True):
-        run_dir = f"data/{task}/frontier/gates/{FrontierRun(cost, seed).name}"
+        run_dir = (frontier / "gates" / FrontierRun(cost, seed).name).as_posix()
         curve = pd.read_csv(io.StringIO(show(commit, f"{run_dir}/curve.csv")))
         best = curve.loc[curve.score.idxmin()]
         rows.append(
