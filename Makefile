@@ -1,11 +1,13 @@
 # Two commands do all the set-up on a fresh machine with Python 3.11:
 #   make repro   — build .venv from environment.lock, install ssmdp, run the DVC pipeline
 #   make test    — same .venv, run the test suite
-#   make demo    — every stage on tiny settings in a scratch copy (/tmp/ssmdp-demo), a few minutes
+#   make demo    — every stage on tiny settings in a scratch copy (DEST, /tmp/ssmdp-demo), a few
+#                  minutes; a second demo at once refuses the copy the first holds: give it another DEST
 #   make metrics — every stage's metrics, one narrow table per stage kind
 #   make bench   — what the pipeline costs (benchmarks/results.json, .md); ~25 min on an idle machine
 PYTHON ?= python3
 VENV := .venv
+DEST ?= /tmp/ssmdp-demo
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
 .PHONY: repro test lint demo bench metrics clean-venv
@@ -17,14 +19,16 @@ $(VENV)/.installed: environment.lock pyproject.toml
 	$(VENV)/bin/pip install --quiet --no-deps -e .
 	touch $@
 
+# The params first: dvc repro would not read them when nothing has to rerun.
 repro: $(VENV)/.installed
+	python -m ssmdp.stage --check-params params.yaml
 	dvc repro
 
 test: $(VENV)/.installed
 	python -m pytest
 
 demo: $(VENV)/.installed
-	python -m ssmdp.demo
+	python -m ssmdp.demo --dest $(DEST)
 
 metrics: $(VENV)/.installed
 	python tools/metrics_table.py

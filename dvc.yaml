@@ -452,15 +452,121 @@ stages:
             x_label: attack rate
             y_label: return (evaluation episodes)
 
+  rates:
+    foreach: ${rates.tasks}
+    do:
+      cmd: >-
+        python -m ssmdp.stage rates@${item} notebooks/09_rates.ipynb executed/${item}/09_rates.ipynb
+        -p task ${item} -p data_dir data/${item} -p out_dir data/${item}/rates
+      deps:
+        - notebooks/09_rates.ipynb
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/manifest.json
+        - data/${item}/sarsa/q.pt
+        - data/${item}/sarsa/manifest.json
+        - ssmdp/artefacts.py
+        - ssmdp/attacks.py
+        - ssmdp/checkpoint.py
+        - ssmdp/envs.py
+        - ssmdp/gates.py
+        - ssmdp/hierarchical.py
+        - ssmdp/ibp.py
+        - ssmdp/io.py
+        - ssmdp/layout.py
+        - ssmdp/mdp.py
+        - ssmdp/ppo.py
+        - ssmdp/rate_gate.py
+        - ssmdp/rates.py
+        - ssmdp/rollout.py
+        - ssmdp/sarsa.py
+        - ssmdp/seeds.py
+        - ssmdp/ss_mdp.py
+        - ssmdp/timing_baselines.py
+        - ssmdp/victim.py
+      params:
+        - epsilon.${item}
+        - seeds.search
+        - seeds.clone
+        - seeds.gate_selection
+        - seeds.evaluation
+        - seeds.timing_control
+        - rollout_envs
+        - torch_threads
+        - gate.ppo
+        - rates.targets
+        - rates.tolerance
+        - rates.search
+        - rates.clone
+        - rates.gate.train_seeds
+        - rates.gate.timesteps.${item}
+        - rates.gate.dual_learning_rate
+        - rates.gate.initial_cost
+        - rates.gate.eval_every
+        - rates.gate.selection_episodes
+        - rates.burst_episodes
+        - evaluate.episodes
+        - evaluate.bootstrap_reps
+      outs:
+        - data/${item}/rates/thresholds.json:
+            cache: false
+            persist: true
+        - data/${item}/rates/episodes.csv:
+            cache: false
+            persist: true
+        - data/${item}/rates/comparisons.csv:
+            cache: false
+            persist: true
+        - data/${item}/rates/gates:
+            cache: false
+            persist: true
+        - data/${item}/rates/rates.png:
+            cache: false
+            persist: true
+        - executed/${item}/09_rates.ipynb:
+            cache: false
+            persist: true
+      plots:
+        - data/${item}/rates/points.csv:
+            cache: false
+            persist: true
+            template: scatter
+            x: attack_rate
+            y: return_mean
+            title: ${item} — every timing method at common target rates
+            x_label: attack rate
+            y_label: return (evaluation episodes)
+
   report:
     cmd: python -m ssmdp.stage report notebooks/08_report.ipynb executed/08_report.ipynb
     deps:
       - notebooks/08_report.ipynb
       - references/paper_table1.csv
+      - ssmdp/artefacts.py
+      - ssmdp/attacks.py
+      - ssmdp/checkpoint.py
+      - ssmdp/envs.py
+      - ssmdp/gates.py
+      - ssmdp/hierarchical.py
+      - ssmdp/ibp.py
       - ssmdp/io.py
       - ssmdp/layout.py
+      - ssmdp/mdp.py
+      - ssmdp/ppo.py
+      - ssmdp/rate_gate.py
+      - ssmdp/rates.py
+      - ssmdp/rates_report.py
       - ssmdp/report.py
-      # The report reads every task's data/<task>/evaluate/ and data/<task>/frontier/points.csv.
+      - ssmdp/rollout.py
+      - ssmdp/sarsa.py
+      - ssmdp/seeds.py
+      - ssmdp/ss_mdp.py
+      - ssmdp/timing_baselines.py
+      - ssmdp/victim.py
+      # The report reads every task's data/<task>/evaluate/, data/<task>/frontier/points.csv and
+      # data/<task>/rates/.
       # DVC cannot list per-task files of a task list, so the dep is data/ as a whole; executed
       # notebooks live in executed/, outside it, and every file under data/<task>/ is upstream of
       # those, so the report reruns exactly when one of its inputs can have changed.
@@ -468,7 +574,10 @@ stages:
     params:
       - frame_attack_tasks
       - gate.frontier.tasks
+      - rates.tasks
       - epsilon
+      - seeds.timing_control
+      - evaluate.bootstrap_reps
       - report
     outs:
       - results/table1.md:
@@ -487,6 +596,18 @@ stages:
           cache: false
           persist: true
       - results/fig2.png:
+          cache: false
+          persist: true
+      - results/rates.md:
+          cache: false
+          persist: true
+      - results/rates.csv:
+          cache: false
+          persist: true
+      - results/rates_comparisons.csv:
+          cache: false
+          persist: true
+      - results/fig_rates.png:
           cache: false
           persist: true
       - executed/08_report.ipynb:

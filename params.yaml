@@ -34,11 +34,12 @@ seeds:
   search: 400000
   gate_selection: 500000
   distill: 600000
-  confirmation: 700000      # episodes of the side experiment confirming Table 1 on further episodes
+  confirmation: 700000      # episodes read by experiments/confirmation_episodes; kept so no purpose reuses them
   timing_control: 800000    # seeds of the random-timing gates' RNGs (not episodes)
   evaluation: 900000
   sarsa_diagnostic: 1000000 # episodes on which the timing signal of Q' is measured
-  sarsa_branches: 1100000   # episodes of the side experiment on paired one-step branches
+  sarsa_branches: 1100000   # episodes read by experiments/sarsa_paired_branches; kept so no purpose reuses them
+  clone: 1200000            # episodes of the TFA attacking that rate gates are cloned on
 
 # Parallel episodes in every evaluation rollout (one batched forward pass per step).
 rollout_envs: 16
@@ -247,6 +248,33 @@ gate:
     # Where every frontier run starts: `untrained` (P(attack) = init_attack_prob, ≈ OA) or
     # `table1_gate` (the gate stage's trained gate, λ = attack_cost, actor and critic).
     start: table1_gate
+
+# Every timing method at common target attack rates, on the seeds.evaluation episodes: the TFA and
+# action-deviation timing with beta bisected to each rate on seeds.search episodes, rate-targeted OFA
+# gates (cloned from the TFA at that beta, then PPO with the attack cost adapted by dual ascent), and
+# for each run i.i.d. and burst-matched random timing at its rate.
+rates:
+  tasks: [Hopper-v5]
+  targets: [0.05, 0.1, 0.2, 0.4, 0.7]
+  tolerance: {absolute: 0.02, relative: 0.2}  # a rate meets its target within either
+  search:
+    episodes: 30            # seeds.search episodes per beta tried
+    iterations: 8           # bisection steps (quantiles of the clean score)
+  clone:
+    episodes: 20            # seeds.clone episodes of the TFA attacking
+    iterations: 3000        # Adam steps
+    learning_rate: 1.0e-3
+    batch_size: 512
+  gate:                     # PPO settings: gate.ppo
+    train_seeds: [1, 2, 3, 4, 5]
+    timesteps:
+      Hopper-v5: 300000
+      Walker2d-v5: 300000
+    dual_learning_rate: 1.0 # reward units per unit of (rollout rate - target)
+    initial_cost: 1.0       # lambda at the start (reward units per attacked step)
+    eval_every: 100000
+    selection_episodes: 50  # seeds.gate_selection
+  burst_episodes: 20        # seeds.gate_selection episodes each method's mean burst is measured on
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:

@@ -98,7 +98,8 @@ class Seeds(_Strict):
     gate_selection: NonNegativeInt = Field(description="episodes that pick the gate checkpoint")
     distill: NonNegativeInt = Field(description="episodes a warm start of the adversary is distilled on")
     confirmation: NonNegativeInt = Field(
-        description="episodes of the side experiment confirming Table 1 on further episodes"
+        description="episodes a retired side experiment read (confirmation_episodes); registered so no "
+        "later purpose reuses them"
     )
     timing_control: NonNegativeInt = Field(description="seeds of the random-timing gates' RNGs")
     evaluation: NonNegativeInt = Field(
@@ -106,7 +107,11 @@ class Seeds(_Strict):
     )
     sarsa_diagnostic: NonNegativeInt = Field(description="episodes on which Q′'s timing signal is measured")
     sarsa_branches: NonNegativeInt = Field(
-        description="episodes of the side experiment fitting the one-step gap on paired branches"
+        description="episodes a retired side experiment read (sarsa_paired_branches); registered so no "
+        "later purpose reuses them"
+    )
+    clone: NonNegativeInt = Field(
+        description="episodes of the TFA attacking that a rate gate is behaviour-cloned on"
     )
 
     @model_validator(mode="after")
@@ -394,6 +399,58 @@ class GateSettings(_Strict):
     frontier: FrontierSettings
 
 
+class RateToleranceSettings(_Strict):
+    """When a realized attack rate meets its target: within ``absolute`` or ``relative`` × target."""
+
+    absolute: Probability = Field(description="largest |rate − target| that meets the target")
+    relative: NonNegativeFloat = Field(description="largest |rate − target| / target that meets it")
+
+
+class RateSearchSettings(_Strict):
+    """The threshold β of a score-threshold timing (TFA, action deviation) for a target rate."""
+
+    episodes: EpisodeCount = Field(description="seeds.search episodes each β is tried on")
+    iterations: PositiveInt = Field(description="bisection steps in the quantiles of the clean score")
+
+
+class RateCloneSettings(_Strict):
+    """The rate gate's start: behaviour cloning of the TFA's decisions at the target's β."""
+
+    episodes: EpisodeCount = Field(description="seeds.clone episodes of the TFA attacking")
+    iterations: PositiveInt = Field(description="Adam steps of the cross-entropy")
+    learning_rate: PositiveFloat = Field(description="Adam's learning rate")
+    batch_size: PositiveInt = Field(description="states per Adam step")
+
+
+class RateGateSettings(_Strict):
+    """The rate-targeted OFA gate: PPO in the SS-MDP with λ adapted by dual ascent on the rate."""
+
+    train_seeds: Annotated[list[NonNegativeInt], Field(min_length=1), AfterValidator(_distinct)] = Field(
+        description="the PPO seeds of every target rate"
+    )
+    timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each run")
+    dual_learning_rate: PositiveFloat = Field(description="η of λ ← max(0, λ + η (rate − target))")
+    initial_cost: NonNegativeFloat = Field(description="λ at the start of training")
+    eval_every: PositiveInt = Field(description="env steps between selection evaluations")
+    selection_episodes: EpisodeCount = Field(description="seeds.gate_selection episodes per evaluation")
+
+
+class RateSettings(_Strict):
+    """Every timing method at common target attack rates, with its controls."""
+
+    tasks: TaskList = Field(description="the tasks the rates stage runs for: a subset of frame_attack_tasks")
+    targets: Annotated[list[UnitOpen], Field(min_length=1), AfterValidator(_increasing)] = Field(
+        description="the target attack rates (strictly increasing)"
+    )
+    tolerance: RateToleranceSettings
+    search: RateSearchSettings
+    clone: RateCloneSettings
+    gate: RateGateSettings
+    burst_episodes: EpisodeCount = Field(
+        description="seeds.gate_selection episodes on which each method's mean burst length is measured"
+    )
+
+
 class EvaluateSettings(_Strict):
     """The final evaluation of every method."""
 
@@ -431,6 +488,7 @@ class Params(_Strict):
     sarsa: SarsaSettings
     tentative: TentativeSettings
     gate: GateSettings
+    rates: RateSettings
     evaluate: EvaluateSettings
     report: ReportSettings
 
@@ -450,6 +508,11 @@ class Params(_Strict):
             for i, t in enumerate(self.gate.frontier.tasks)
             if t not in self.frame_attack_tasks
         ]
+        problems += [
+            (("rates", "tasks", i), f"{t} is not in frame_attack_tasks {self.frame_attack_tasks}", t)
+            for i, t in enumerate(self.rates.tasks)
+            if t not in self.frame_attack_tasks
+        ]
         per_task = {
             ("epsilon",): self.epsilon,
             ("source",): self.source,
@@ -466,7 +529,12 @@ class Params(_Strict):
             ("gate", "frontier", "attack_costs"): self.gate.frontier.attack_costs,
             ("gate", "frontier", "timesteps"): self.gate.frontier.timesteps,
         }
-        for tables, needed in ((per_task, self.tasks), (per_frontier_task, self.gate.frontier.tasks)):
+        per_rates_task = {("rates", "gate", "timesteps"): self.rates.gate.timesteps}
+        for tables, needed in (
+            (per_task, self.tasks),
+            (per_frontier_task, self.gate.frontier.tasks),
+            (per_rates_task, self.rates.tasks),
+        ):
             for loc, table in tables.items():
                 missing = [t for t in needed if t not in table]
                 if missing:

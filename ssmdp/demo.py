@@ -4,18 +4,20 @@
 
 Copies the repo's tracked code (not its artefacts) to ``dest``, writes tiny params for one task
 and runs ``dvc repro`` there. The numbers it makes mean nothing; that every notebook executes does.
-The end-to-end test uses the same two functions.
+The end-to-end test uses the same two functions. A copy is held by the process that made it until
+that process ends, so a second demo refuses it rather than deleting it from under the first.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import yaml
 
@@ -26,6 +28,12 @@ ARTEFACTS = ("data", "executed", "results", "dvc.lock")
 SCRATCH_MARKER = ".ssmdp-scratch"
 #: Lines of the pipeline's log the demo shows as it runs: stage starts and the stages' progress.
 PROGRESS_PREFIXES = ("Running stage", "Stage ", "[", "ERROR")
+#: The destinations this process holds, each with its locked file (held until the process ends).
+_HELD: dict[Path, IO[str]] = {}
+
+
+class DestinationInUse(RuntimeError):
+    """Another live process (a demo, the end-to-end test, the paper-victims run) holds the copy."""
 
 
 def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
@@ -70,17 +78,59 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
             "selection_episodes": 2,
             "start": raw["gate"]["frontier"]["start"],
         }
+    if "rates" in raw:
+        raw["rates"].update(
+            tasks=[task],
+            targets=[0.1, 0.5],
+            search={"episodes": 2, "iterations": 2},
+            clone={"episodes": 1, "iterations": 20, "learning_rate": 1e-3, "batch_size": 64},
+            burst_episodes=1,
+        )
+        raw["rates"]["gate"].update(
+            train_seeds=[1, 2], timesteps={task: 256}, eval_every=128, selection_episodes=2
+        )
     if "evaluate" in raw:
         raw["evaluate"].update(episodes=3, random_rates=[0.5], bootstrap_reps=50)
     return raw
+
+
+def claim(dest: str | Path) -> Path:
+    """Hold ``dest`` for the rest of this process, or raise :class:`DestinationInUse` if a live one does.
+
+    The lock is a file beside ``dest``, not in it, since the copy is deleted and remade under it;
+    ``flock`` is released by the kernel when its holder dies, so a killed demo blocks nothing. The
+    file holds the holder's pid, for the message.
+    """
+    dest = Path(dest).resolve()
+    if dest in _HELD:
+        return dest
+    lock = dest.with_name(f"{dest.name}.lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    handle = lock.open("a+")  # not "w": that would blank a live holder's pid
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "?"
+        handle.close()
+        raise DestinationInUse(
+            f"{dest} is in use by another run (pid {holder}, lock {lock}): choose another --dest or wait"
+        ) from None
+    handle.truncate(0)
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    _HELD[dest] = handle
+    return dest
 
 
 def scratch_copy(dest: str | Path, repo: str | Path = REPO, keep_artefacts: bool = False) -> Path:
     """Copy the repo's git-tracked files, minus its artefacts, to a fresh git repo at ``dest``.
 
     With ``keep_artefacts``, an earlier copy's artefacts (and ``dvc.lock``) stay and only the code
-    and params are refreshed, so ``dvc repro`` there reruns just what changed since.
+    and params are refreshed, so ``dvc repro`` there reruns just what changed since. ``dest`` is
+    first claimed (:func:`claim`): one that another live process holds is refused, untouched.
     """
+    claim(dest)
     repo, dest = Path(repo), Path(dest)
     if dest.exists() and any(dest.iterdir()) and not (dest / SCRATCH_MARKER).is_file():
         raise FileExistsError(
@@ -134,7 +184,10 @@ def main() -> None:
     ap.add_argument("--dest", default="/tmp/ssmdp-demo")
     ap.add_argument("--task", default="Hopper-v5")
     args = ap.parse_args()
-    dest = scratch_copy(args.dest)
+    try:
+        dest = scratch_copy(args.dest)
+    except (DestinationInUse, FileExistsError) as err:
+        sys.exit(f"[demo] {err}")
     params = tiny_params(yaml.safe_load((dest / "params.yaml").read_text()), args.task)
     (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     print(f"running the pipeline on tiny settings in {dest} (full log: {dest}/demo.log) ...", flush=True)

@@ -17,6 +17,8 @@ ROWS = {
     "random_at_optimal_frame": "Random timing at OFA's rate",
 }
 GAIN_LABELS = {"tentative_frame": "TFA", "optimal_frame": "OFA"}
+#: A seed-level verdict on a paired difference (:func:`ssmdp.rates.verdict`), from the attacker's side.
+VERDICTS = {"below": "more damage", "above": "less damage", "includes": "CIs include 0"}
 TABLE1_NOTE = (
     "Cells: mean ± standard deviation of the return over the evaluation episodes (the paper's "
     "convention), with the attack rate (attacked steps / steps, averaged over episodes).\n"
@@ -105,33 +107,58 @@ def timing_gains(summaries: dict[str, dict]) -> tuple[str, pd.DataFrame]:
     return "\n".join(lines) + "\n" + note, frame
 
 
-def frontier_gains(points: dict[str, pd.DataFrame]) -> str:
-    """Per task and λ: the OFA frontier point against random timing at its rate (markdown)."""
+def frontier_gains(episodes: dict[str, pd.DataFrame], reps: int, seed: int) -> str:
+    """Per task and λ: the OFA frontier's gates against random timing at each run's rate, with
+    seed-level CIs (:mod:`ssmdp.hierarchical`) over the runs' paired per-episode differences
+    (markdown)."""
+    from ssmdp.hierarchical import paired_difference
+    from ssmdp.rates import verdict
+
     lines = [
-        "| task | λ | seeds | attack rate | return [95 % CI] | random timing there | OFA − random [95 % CI] |"
-        " P(more damage) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | λ | seeds | rate (per seed) | return | random timing there | OFA − random | "
+        "bootstrap CI | t over seeds | P(more damage) | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for task, pts in points.items():
-        for _, r in pts.iterrows():
+    for task, frame in episodes.items():
+        for cost, group in frame.groupby("attack_cost", sort=True):
+            method = group.pivot(index="seed", columns="episode_seed", values="return").to_numpy()
+            control = group.pivot(index="seed", columns="episode_seed", values="random_return").to_numpy()
+            gain = paired_difference(method, control, reps, seed)
+            rates = group.groupby("seed")["attack_rate"].mean()
             lines.append(
-                f"| {task} | {r['attack_cost']:g} | {int(r['seeds'])} | {r['attack_rate']:.2f} | "
-                f"{r['return_mean']:,.1f} [{r['ci_low']:,.1f}, {r['ci_high']:,.1f}] | "
-                f"{r['random_return_mean']:,.1f} | {r['gain_mean']:+,.1f} "
-                f"[{r['gain_ci_low']:+,.1f}, {r['gain_ci_high']:+,.1f}] | {r['p_better']:.2f} |"
+                f"| {task} | {cost:g} | {gain['seeds']} | {rates.min():.2f}–{rates.max():.2f} | "
+                f"{method.mean():,.1f} | {control.mean():,.1f} | {gain['mean']:+,.1f} | "
+                f"[{gain['ci_low']:+,.1f}, {gain['ci_high']:+,.1f}] | "
+                f"[{gain['t_low']:+,.1f}, {gain['t_high']:+,.1f}] | {gain['p_more_damage']:.2f} | "
+                f"{VERDICTS[verdict(gain)]} |"
             )
     note = (
-        "\nEach λ: gates trained with every seed of `gate.frontier.train_seeds` for "
-        "`gate.frontier.timesteps` steps, kept at its best on `gate.frontier.selection_episodes` "
-        "selection episodes, evaluated on the evaluation episodes; the CIs are rliable's "
-        "stratified bootstrap over the training seeds, the episodes as strata (so they say how much "
-        "the point moves with the seed, on these episodes). The gain pairs each run, episode by "
-        "episode, with random timing at that run's own attack rate ('random timing there' is the mean "
-        "of those controls); P(more damage) compares the runs' episodes with their controls'. Where "
-        "every seed kept the gate it started from (`gate.frontier.start`), the point does not move "
-        "with the seed and its CI has no width.\n"
+        "\nEach λ: gates trained with every seed of `gate.frontier.train_seeds`, each kept at its best "
+        "on `gate.frontier.selection_episodes` selection episodes and paired, episode by episode, with "
+        "random timing at its own evaluation rate. The CIs are seed-level: a two-stage bootstrap "
+        "(seeds, then episodes within a seed) and a t interval over the per-seed mean differences; "
+        "'more damage' needs both below 0. P(more damage): the share of episodes in which a gate "
+        "leaves a lower return than its own control, averaged over seeds.\n"
     )
     return "\n".join(lines) + "\n" + note
+
+
+def seed_level_points(episodes: pd.DataFrame, reps: int, seed: int) -> pd.DataFrame:
+    """Per λ of a frontier's ``episodes.csv``: mean attack rate and return with the seed-level CI,
+    and one row per seed (``seed`` ≥ 0; the λ's point has ``seed`` = −1)."""
+    from ssmdp.hierarchical import hierarchical_interval
+
+    rows = []
+    for cost, group in episodes.groupby("attack_cost", sort=True):
+        returns = group.pivot(index="seed", columns="episode_seed", values="return").to_numpy()
+        est = hierarchical_interval(returns, reps, seed)
+        rate = float(group["attack_rate"].mean())
+        rows.append({"attack_cost": cost, "seed": -1, "attack_rate": rate, "return_mean": est["mean"],
+                     "ci_low": est["ci_low"], "ci_high": est["ci_high"]})  # fmt: skip
+        for s, run in group.groupby("seed"):
+            rate, ret = float(run["attack_rate"].mean()), float(run["return"].mean())
+            rows.append({"attack_cost": cost, "seed": int(s), "attack_rate": rate, "return_mean": ret})
+    return pd.DataFrame(rows)
 
 
 def frontier(
@@ -140,7 +167,9 @@ def frontier(
     """Fig. 2's data, one row a point: task, series, parameter, attack rate, return and its CI."""
     rows = []
     for task, pts in points.items():
-        rows.append(pts.assign(task=task, series="OFA λ sweep", parameter=pts["attack_cost"]))
+        mean, runs = pts[pts["seed"] < 0], pts[pts["seed"] >= 0]
+        rows.append(mean.assign(task=task, series="OFA λ sweep", parameter=mean["attack_cost"]))
+        rows.append(runs.assign(task=task, series="OFA λ sweep, one seed", parameter=runs["attack_cost"]))
     for task, c in curves.items():
         rows.append(c.assign(task=task, series=c["kind"].map({"clean": "clean", "random": "random timing",
                                                                "tentative": "TFA β sweep"})))  # fmt: skip
@@ -155,7 +184,7 @@ def frontier(
 
 def fig2(data: pd.DataFrame) -> plt.Figure:
     """A panel per task: return vs. attack rate — random timing and the TFA β sweep as curves with
-    their 95 % CIs, the OFA λ sweep with its CIs over seeds × episodes, OFA (Table 1's gate, λ = 0)
+    their 95 % CIs, the OFA λ sweep with its seed-level CIs and each seed's point, OFA (Table 1's gate, λ = 0)
     and TFA at β* as points, the clean victim at rate 0, OA at rate 1."""
     sns.set_theme(style="whitegrid", context="paper")
     tasks = list(dict.fromkeys(data["task"]))
@@ -170,10 +199,15 @@ def fig2(data: pd.DataFrame) -> plt.Figure:
         ax.scatter(clean["attack_rate"], clean["return_mean"], marker="s", c="k", zorder=5, label="clean")
         oa = d[(d["series"] == "random timing") & (d["parameter"] == 1.0)]
         ax.scatter(oa["attack_rate"], oa["return_mean"], marker="X", s=80, c="tab:red", zorder=5, label="OA")
+        runs = d[d["series"] == "OFA λ sweep, one seed"]
+        ax.scatter(
+            runs["attack_rate"], runs["return_mean"], s=10, c="tab:green", alpha=0.45, label="OFA, one seed"
+        )
         lam = d[d["series"] == "OFA λ sweep"].sort_values("attack_rate")
         ax.errorbar(lam["attack_rate"], lam["return_mean"],
                     yerr=[lam["return_mean"] - lam["ci_low"], lam["ci_high"] - lam["return_mean"]],
-                    fmt="*--", ms=8, c="tab:green", alpha=0.8, label="OFA λ sweep (95 % CI)")  # fmt: skip
+                    fmt="*--", ms=8, c="tab:green", alpha=0.8,
+                    label="OFA λ sweep (seed-level 95 % CI)")  # fmt: skip
         for series, marker, color in (("TFA at β*", "o", "tab:blue"), ("OFA", "*", "tab:green")):
             p = d[d["series"] == series]
             ax.scatter(p["attack_rate"], p["return_mean"], marker=marker, s=110, c=color, edgecolors="k",
@@ -198,18 +232,26 @@ def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_cs
     """The ``report`` stage: Table 1 and the timing gains (markdown, CSV), Fig. 2 (PNG, and its data
     in ``frontier.csv``) and ``metrics.json`` in ``results_dir``. Returns the two tables and the figure."""
     from ssmdp.io import atomic_save, read_json, write_json
-    from ssmdp.layout import CURVES_FILE, POINTS_FILE, SUMMARY_FILE, TaskDirs
+    from ssmdp.layout import CURVES_FILE, SUMMARY_FILE, TaskDirs
 
     results_dir = Path(results_dir)
     tasks = params.frame_attack_tasks
     dirs = {t: TaskDirs.of(t, data_dir) for t in {*tasks, *params.gate.frontier.tasks}}
     summaries = {t: read_json(dirs[t].evaluate / SUMMARY_FILE) for t in tasks}
     curves = {t: pd.read_csv(dirs[t].evaluate / CURVES_FILE) for t in tasks}
-    lambdas = {t: pd.read_csv(dirs[t].frontier / POINTS_FILE) for t in params.gate.frontier.tasks}
+    frontier_episodes = {
+        t: pd.read_csv(dirs[t].frontier / "episodes.csv") for t in params.gate.frontier.tasks
+    }
+    reps, seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
+    lambdas = {t: seed_level_points(e, reps, seed) for t, e in frontier_episodes.items()}
     table_md, long = table1({t: s["methods"] for t, s in summaries.items()}, params.epsilon,
                             read_paper_table(paper_csv))  # fmt: skip
     gains_md, gains = timing_gains(summaries)
-    gains_md += "\n" + frontier_gains(lambdas)
+    frontier_episodes = {
+        t: pd.read_csv(dirs[t].frontier / "episodes.csv") for t in params.gate.frontier.tasks
+    }
+    reps, seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
+    gains_md += "\n" + frontier_gains(frontier_episodes, reps, seed)
     points = frontier(curves, summaries, lambdas)
     figure = fig2(points)
     results_dir.mkdir(parents=True, exist_ok=True)

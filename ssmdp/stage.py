@@ -1,18 +1,28 @@
 """Run one DVC stage's notebook so that a failed, killed or badly configured run loses nothing.
 
     python -m ssmdp.stage <stage>[@<item>] <notebook> <executed> [-p name value ...]
+    python -m ssmdp.stage --restore            # after a SIGKILL
+    python -m ssmdp.stage --check-params FILE  # what ``make repro`` runs before ``dvc repro``
 
 ``dvc.yaml`` calls this for every stage. It
 
 1. validates ``params.yaml`` (:func:`ssmdp.config.load_params`) before anything is touched;
-2. takes a lock on the stage, so that two runs of it never write the same artefacts at once;
+2. takes a lock on the stage (its file holds the run's pid), so that two runs of it never write
+   the same artefacts at once;
 3. copies the stage's outs, as ``dvc.yaml`` declares them, to a backup under ``.dvc/tmp``;
-4. executes the notebook with papermill, in its own process group, into a temporary file;
+4. executes the notebook with papermill, in its own process group, into a temporary file; every
+   process of the run carries :data:`RUN_ENV` in its environment, so that it can be found even
+   after its parent has died;
 5. on success renames that file onto ``<executed>`` and drops the backup; on failure, SIGTERM,
    SIGINT, SIGHUP or the death of the ``dvc`` process that started it, stops papermill and its
-   kernel within seconds and puts every out back exactly as it was. A run killed with SIGKILL
-   leaves its backup behind; the next run of any stage (or ``python -m ssmdp.stage --restore``)
-   puts it back first.
+   kernel within seconds and puts back every out that differs from its copy. A run killed with
+   SIGKILL takes papermill with it (``PR_SET_PDEATHSIG``), and the kernel exits once papermill has
+   (ipykernel polls its parent); its backup stays behind, and the next run of any stage (or
+   ``python -m ssmdp.stage --restore``) first stops whatever of that run still lives, then puts the
+   outs back.
+
+The kernel's own log lines (``[IPKernelApp] ...``: TCP without encryption, the KeyboardInterrupt
+that jupyter_client's shutdown interrupt causes) are shown only if the notebook fails.
 
 Long trainings inside the notebook checkpoint to ``.dvc/tmp/ssmdp-checkpoints/<stage>``
 (:mod:`ssmdp.checkpoint`), so a rerun after an interruption resumes them rather than starting
@@ -27,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import fcntl
 import os
 import shutil
@@ -35,7 +46,9 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO, BinaryIO, NamedTuple
 
 import yaml
 
@@ -47,10 +60,29 @@ CHECKPOINT_ROOT = Path(".dvc/tmp/ssmdp-checkpoints")
 #: Seconds between SIGTERM and SIGKILL when stopping papermill and its kernel.
 GRACE_SECONDS = 5.0
 COMPLETE = "COMPLETE"
+#: In the environment of every process a run starts (inherited by the kernel and its children):
+#: the repo and the stage, so that what outlives the run's parent is still found.
+RUN_ENV = "SSMDP_STAGE_RUN"
+#: How the kernel's own log lines start; held back, and shown only if the notebook fails.
+KERNEL_LOG_PREFIX = b"[IPKernelApp] "
+PR_SET_PDEATHSIG = 1
 
 
 class StageError(RuntimeError):
     """The stage could not run; nothing was changed."""
+
+
+class RestoreError(StageError):
+    """Putting the outs back stopped part-way; the message says which are back and where the rest are."""
+
+
+class Stale(NamedTuple):
+    """What :func:`restore_stale` did: the stages restored, one line for each it could not restore,
+    and one for each it left alone as a live run of it holds its lock."""
+
+    restored: list[str]
+    refused: dict[str, str]
+    running: dict[str, str]
 
 
 def stage_outs(stage: str, dvc_yaml: Path = Path("dvc.yaml")) -> list[Path]:
@@ -72,16 +104,67 @@ def _backup_dir(stage: str) -> Path:
     return BACKUP_ROOT / stage.replace("/", "_")
 
 
-def _lock(stage: str):
-    """An exclusive lock on ``stage``, or ``None`` if a live run of it holds one (released at exit)."""
+def _lock_path(stage: str) -> Path:
+    return LOCK_ROOT / f"{stage.replace('/', '_')}.lock"
+
+
+def _lock(stage: str) -> IO[str] | None:
+    """An exclusive lock on ``stage``, or ``None`` if a live run of it holds one (released at exit).
+
+    The file then holds this process's pid, for messages; the lock itself, not the pid, says
+    whether the run lives, so a pid left by a killed run misleads nothing.
+    """
     LOCK_ROOT.mkdir(parents=True, exist_ok=True)
-    handle = (LOCK_ROOT / f"{stage.replace('/', '_')}.lock").open("w")
+    handle = _lock_path(stage).open("a+")  # not "w": that would blank a live holder's pid
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         handle.close()
         return None
+    handle.truncate(0)
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
     return handle
+
+
+def _holder(stage: str) -> str:
+    """The pid recorded by the run that holds ``stage``'s lock, or ``?``."""
+    with contextlib.suppress(OSError):
+        return _lock_path(stage).read_text().strip() or "?"
+    return "?"
+
+
+def _run_marker(stage: str) -> str:
+    """The value of :data:`RUN_ENV` for ``stage`` in this repo (the working directory)."""
+    return f"{Path.cwd().resolve()} {stage.replace('/', '_')}"
+
+
+def _run_processes(marker: str) -> list:
+    """The live processes (``psutil.Process``) whose environment carries ``marker``, except this one."""
+    import psutil
+
+    found = []
+    for p in psutil.process_iter():
+        if p.pid == os.getpid():
+            continue
+        with contextlib.suppress(psutil.Error):  # gone, a zombie, or another user's
+            if p.environ().get(RUN_ENV) == marker:
+                found.append(p)
+    return found
+
+
+def _stop(processes: list) -> list:
+    """SIGTERM ``processes``, SIGKILL what is left after :data:`GRACE_SECONDS`; return the survivors."""
+    import psutil
+
+    for p in processes:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            p.terminate()
+    _, alive = psutil.wait_procs(processes, timeout=GRACE_SECONDS)
+    for p in alive:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            p.kill()
+    return psutil.wait_procs(alive, timeout=GRACE_SECONDS)[1]
 
 
 def backup(stage: str, outs: list[Path]) -> Path:
@@ -104,44 +187,155 @@ def backup(stage: str, outs: list[Path]) -> Path:
     return root
 
 
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def _same(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` are the same files (or trees of them), byte for byte."""
+    if a.is_file() and b.is_file():
+        if a.stat().st_size != b.stat().st_size:
+            return False
+        with a.open("rb") as fa, b.open("rb") as fb:
+            while chunk := fa.read(1 << 20):
+                if chunk != fb.read(len(chunk)):
+                    return False
+        return True
+    if a.is_dir() and b.is_dir():
+        names = sorted(p.name for p in a.iterdir())
+        return names == sorted(p.name for p in b.iterdir()) and all(_same(a / n, b / n) for n in names)
+    return False
+
+
+def _move(src: Path, dst: Path) -> None:
+    """Rename ``src`` onto ``dst`` (which is no directory): no space needed, never half-written.
+
+    Across file systems, copy next to ``dst`` and rename that; the copy is deleted if it fails.
+    """
+    try:
+        os.replace(src, dst)
+        return
+    except OSError as err:
+        if err.errno != errno.EXDEV:
+            raise
+    tmp = dst.with_name(f".{dst.name}.restore.tmp")
+    try:
+        if src.is_dir():
+            shutil.copytree(src, tmp)
+        else:
+            shutil.copy2(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        _remove(tmp)
+        raise
+    _remove(src)
+
+
+def _put_back(saved: Path | None, out: Path) -> None:
+    """Make ``out`` its backup ``saved`` again (``None``: it did not exist), touching it only if it differs.
+
+    The copy is moved, not copied, out of the backup, so a copy missing from it was put back already.
+    """
+    if saved is None:
+        _remove(out)
+        return
+    if not saved.exists() or _same(saved, out):
+        return
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not (saved.is_dir() or out.is_dir()):
+        _move(saved, out)
+        return
+    # A directory cannot be renamed onto an existing one: set the run's version aside for the swap,
+    # and back again if the swap fails, so that the out is never missing.
+    aside = out.with_name(f".{out.name}.restore.old")
+    _remove(aside)
+    if out.exists() or out.is_symlink():
+        os.replace(out, aside)
+    try:
+        _move(saved, out)
+    except BaseException:
+        if not out.exists() and aside.exists():
+            os.replace(aside, out)
+        raise
+    _remove(aside)
+
+
 def restore(root: Path) -> list[str]:
-    """Put the outs recorded in ``root`` back as they were (removing those that did not exist)."""
+    """Put the outs recorded in ``root`` back as they were (removing those that did not exist).
+
+    Only the outs that differ from their copies are touched, each by a rename where it can be: a
+    restore needs no free space, and what the run did not change keeps its inode and mtime. If it
+    stops part-way (any OSError: ENOSPC when the backup is on another file system), a
+    :class:`RestoreError` says which outs are back and that the rest are still in ``root``, no
+    temporary file is left, and ``--restore`` later carries on from there.
+    """
     record = yaml.safe_load((root / "outs.yaml").read_text())
     present = set(record["present"])
-    for out in map(Path, record["outs"]):
-        saved = root / "files" / out
-        if out.is_dir():
-            shutil.rmtree(out)
-        if str(out) in present and saved.is_dir():
-            shutil.copytree(saved, out)
-        elif str(out) in present:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = out.with_name(f".{out.name}.restore.tmp{out.suffix}")
-            shutil.copy2(saved, tmp)
-            os.replace(tmp, out)
-        else:
-            out.unlink(missing_ok=True)
+    done: list[str] = []
+    for out in record["outs"]:
+        try:
+            _put_back(root / "files" / out if out in present else None, Path(out))
+        except OSError as err:
+            pending = [o for o in record["outs"] if o not in done]
+            why = err.strerror or (os.strerror(err.errno) if err.errno else str(err))
+            why += f": {err.filename}" if err.filename else ""
+            raise RestoreError(
+                f"[stage] {root.name}: restoring its outs stopped ({why}); as they were: "
+                f"{', '.join(done) or 'none'}; not yet: {', '.join(pending)}, whose copies are still in "
+                f"{root}; free some space and run `python -m ssmdp.stage --restore`"
+            ) from err
+        done.append(out)
     shutil.rmtree(root)
     return sorted(present)
 
 
-def restore_stale() -> list[str]:
+def restore_stale() -> Stale:
     """Restore the backups that killed runs left behind; drop incomplete ones (outs untouched then).
-    A backup whose stage is running right now (its lock is held) is left alone."""
-    restored = []
-    if BACKUP_ROOT.is_dir():
-        for root in sorted(BACKUP_ROOT.iterdir()):
-            lock = _lock(root.name)
-            if lock is None:
-                continue
-            lock.close()
-            if (root / COMPLETE).is_file():
+
+    A backup whose stage is running right now (its lock is held) is left alone
+    (:attr:`Stale.running`). Otherwise what is left of the killed run (the kernel, its children) is
+    stopped first, so that nothing rewrites an out once it is back; a stage whose processes survive
+    that, or whose restore fails, is refused with one line in :attr:`Stale.refused`, its backup kept.
+    """
+    stale = Stale([], {}, {})
+    if not BACKUP_ROOT.is_dir():
+        return stale
+    for root in sorted(BACKUP_ROOT.iterdir()):
+        name = root.name
+        lock = _lock(name)
+        if lock is None:
+            stale.running[name] = (
+                f"[stage] {name} is running (pid {_holder(name)}): not restored; "
+                "it puts its outs back itself if it fails or is stopped"
+            )
+            continue
+        try:
+            leftovers = _run_processes(_run_marker(name))
+            if leftovers:
+                pids = ", ".join(str(p.pid) for p in leftovers)
+                print(
+                    f"[stage] stopping what is left of a killed run of {name}: pids {pids}", file=sys.stderr
+                )
+            survivors = _stop(leftovers)
+            if survivors:
+                stale.refused[name] = (
+                    f"[stage] {name}: pids {', '.join(str(p.pid) for p in survivors)} of a killed run "
+                    f"outlived SIGKILL; not restored (backup in {root}); stop them and rerun --restore"
+                )
+            elif (root / COMPLETE).is_file():
                 restore(root)
-                restored.append(root.name)
-                print(f"[stage] restored the artefacts of an interrupted run of {root.name}", flush=True)
+                stale.restored.append(name)
+                print(f"[stage] restored the artefacts of an interrupted run of {name}", flush=True)
             else:
                 shutil.rmtree(root, ignore_errors=True)
-    return restored
+        except RestoreError as err:
+            stale.refused[name] = str(err)
+        finally:
+            lock.close()
+    return stale
 
 
 def _dvc_ancestors() -> list[int]:
@@ -174,15 +368,61 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` by which Linux SIGKILLs the child when this process dies, even by a SIGKILL
+    that leaves nothing here to act (Linux only; elsewhere ``None``: ``--restore`` stops the rest)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    prctl = ctypes.CDLL(None, use_errno=True).prctl  # looked up before the fork, not in the child
+    parent = os.getpid()
+
+    def preexec() -> None:
+        prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before the request took effect
+            os._exit(1)
+
+    return preexec
+
+
+def _relay(stream: BinaryIO, out: BinaryIO, held: list[bytes]) -> None:
+    """Copy ``stream`` to ``out`` line by line, holding back the kernel's own log lines in ``held``."""
+    for line in iter(stream.readline, b""):
+        if line.startswith(KERNEL_LOG_PREFIX):
+            held.append(line)
+        else:
+            out.write(line)
+            out.flush()
+
+
 class _Child:
     """papermill in its own process group, stopped with everything it started.
 
-    Some of the kernel's children leave the group (Ray's agents start sessions of their own), so
-    the whole tree is collected before anything is signalled.
+    Some of the kernel's children leave the group (Ray's agents start sessions of their own), and
+    some outlive their parents, so the whole tree and every process carrying the run's marker are
+    collected before anything is signalled. Its stderr passes through :func:`_relay`.
     """
 
     def __init__(self, argv: list[str], env: dict[str, str]):
-        self.proc = subprocess.Popen(argv, start_new_session=True, env=env)
+        self.marker = env[RUN_ENV]
+        self.kernel_log: list[bytes] = []
+        self.proc = subprocess.Popen(
+            argv, start_new_session=True, env=env, stderr=subprocess.PIPE, preexec_fn=_die_with_parent()
+        )
+        self._relay = threading.Thread(
+            target=_relay, args=(self.proc.stderr, sys.stderr.buffer, self.kernel_log), daemon=True
+        )
+        self._relay.start()
+
+    def wait(self) -> int:
+        code = self.proc.wait()
+        self._relay.join(timeout=5)  # a process that outlives papermill may hold its stderr open
+        return code
+
+    def show_kernel_log(self) -> None:
+        sys.stderr.buffer.write(b"".join(self.kernel_log))
+        sys.stderr.flush()
 
     def stop(self) -> None:
         import psutil
@@ -191,18 +431,13 @@ class _Child:
             tree = [psutil.Process(self.proc.pid), *psutil.Process(self.proc.pid).children(recursive=True)]
         except psutil.NoSuchProcess:
             tree = []
+        tree += [p for p in _run_processes(self.marker) if p not in tree]
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGTERM)
-        for p in tree:
-            with contextlib.suppress(psutil.NoSuchProcess):
-                p.terminate()
-        _, alive = psutil.wait_procs(tree, timeout=GRACE_SECONDS)
-        for p in alive:
-            with contextlib.suppress(psutil.NoSuchProcess):
-                p.kill()
+        _stop(tree)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGKILL)
-        self.proc.wait()
+        self.wait()
 
 
 def _ignore_signals() -> None:
@@ -227,13 +462,22 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
     if not notebook.is_file():
         print(f"[stage] {stage}: notebook not found: {notebook}", file=sys.stderr)
         return 2
-    restore_stale()
+    stale = restore_stale()
+    for line in stale.refused.values():  # a live run of another stage is no concern of this one
+        print(line, file=sys.stderr)
+    if stage.replace("/", "_") in stale.refused:
+        return 2  # its backup may hold the only good copy of its outs: no new backup over it
     lock = _lock(stage)
     if lock is None:
-        print(f"[stage] {stage} is already running in this repo (lock in {LOCK_ROOT})", file=sys.stderr)
+        print(f"[stage] {stage} is already running in this repo (pid {_holder(stage)})", file=sys.stderr)
         return 2
     outs = stage_outs(stage)
-    root = backup(stage, outs)
+    try:
+        root = backup(stage, outs)
+    except OSError as err:
+        shutil.rmtree(_backup_dir(stage), ignore_errors=True)
+        print(f"[stage] {stage}: could not back up its outs ({err}); nothing was run", file=sys.stderr)
+        return 2
     executed.parent.mkdir(parents=True, exist_ok=True)
     tmp = executed.with_name(f".{executed.stem}.{os.getpid()}.tmp.ipynb")
     argv = [sys.executable, "-m", "papermill", str(notebook), str(tmp), "-k", "python3"]
@@ -251,7 +495,8 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
     from ssmdp.checkpoint import ENV_VAR as CHECKPOINT_ENV  # here: it imports torch and MuJoCo
 
     checkpoints = CHECKPOINT_ROOT / stage.replace("/", "_")
-    child = _Child(argv, {**os.environ, CHECKPOINT_ENV: str(checkpoints.resolve())})
+    env = {**os.environ, CHECKPOINT_ENV: str(checkpoints.resolve()), RUN_ENV: _run_marker(stage)}
+    child = _Child(argv, env)
 
     def watch() -> None:
         while child.proc.poll() is None:
@@ -264,7 +509,7 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
 
     threading.Thread(target=watch, daemon=True).start()
     try:
-        code = child.proc.wait()
+        code = child.wait()
         missing = [str(o) for o in outs if o != executed and not o.exists()]
         if code == 0 and missing:
             print(f"[stage] {stage}: the notebook did not write {', '.join(missing)}", file=sys.stderr)
@@ -273,22 +518,30 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
         _ignore_signals()
         child.stop()
         why = interrupted[0] if interrupted else sig.why
-        print(f"[stage] {stage} interrupted ({why}): artefacts restored", file=sys.stderr, flush=True)
-        restore(root)
         tmp.unlink(missing_ok=True)
+        try:
+            restore(root)
+        except RestoreError as err:
+            print(f"[stage] {stage} interrupted ({why})\n{err}", file=sys.stderr, flush=True)
+            return 130
+        print(f"[stage] {stage} interrupted ({why}): artefacts restored", file=sys.stderr, flush=True)
         return 130
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
     if code != 0:
         _ignore_signals()
-        restore(root)
+        child.show_kernel_log()
+        failed, see = executed.with_name(f"{executed.stem}.failed.ipynb"), ""
         if tmp.is_file():
-            failed = executed.with_name(f"{executed.stem}.failed.ipynb")
             os.replace(tmp, failed)
-            print(f"[stage] {stage} failed: artefacts restored; see {failed}", file=sys.stderr)
-        else:
-            print(f"[stage] {stage} failed: artefacts restored", file=sys.stderr)
+            see = f"; see {failed}"
+        try:
+            restore(root)
+        except RestoreError as err:
+            print(f"[stage] {stage} failed{see}\n{err}", file=sys.stderr)
+            return code
+        print(f"[stage] {stage} failed: artefacts restored{see}", file=sys.stderr)
         return code
     os.replace(tmp, executed)
     executed.with_name(f"{executed.stem}.failed.ipynb").unlink(missing_ok=True)
@@ -304,10 +557,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("executed", nargs="?", type=Path)
     ap.add_argument("-p", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))
     ap.add_argument("--restore", action="store_true", help="only restore what killed runs left behind")
+    ap.add_argument("--check-params", type=Path, metavar="FILE", help="only validate a params file")
     args = ap.parse_args(argv)
-    if args.restore:
-        print("restored:", ", ".join(restore_stale()) or "nothing")
+    if args.check_params:
+        try:
+            load_params(args.check_params)
+        except ConfigError as err:
+            print(err, file=sys.stderr)
+            return 2
         return 0
+    if args.restore:
+        stale = restore_stale()
+        for line in [*stale.running.values(), *stale.refused.values()]:
+            print(line, file=sys.stderr)
+        print("restored:", ", ".join(stale.restored) or "nothing")
+        return 1 if stale.running or stale.refused else 0
     if not (args.stage and args.notebook and args.executed):
         ap.error("stage, notebook and executed are required")
     return run(args.stage, args.notebook, args.executed, [tuple(p) for p in args.p])

@@ -11,12 +11,15 @@ import pytest
 import yaml
 
 from ssmdp import layout
+from ssmdp.rates_report import RATES_DIR
 
 from helpers import REPO
 
 STAGES = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
 PER_TASK = {name: s["do"] for name, s in STAGES.items() if "foreach" in s}
 PREFIX = f"{layout.DATA}/${{item}}/"
+#: Every per-task stage's folder: the layout's, and the rates stage's (named where the report reads it).
+FOLDERS = {**{name: name for name in layout.STAGES}, "rates": RATES_DIR}
 
 
 def _paths(entries) -> list[str]:
@@ -28,7 +31,7 @@ def _data_paths(stage: dict, key: str) -> list[str]:
 
 
 def test_the_per_task_stages_are_the_layouts():
-    assert set(PER_TASK) == set(layout.STAGES)
+    assert set(PER_TASK) == set(FOLDERS)
 
 
 @pytest.mark.parametrize("name", sorted(PER_TASK))
@@ -36,9 +39,9 @@ def test_a_stage_writes_its_own_folder_and_reads_known_ones(name):
     stage = PER_TASK[name]
     outs = _data_paths(stage, "outs") + _data_paths(stage, "plots") + _data_paths(stage, "metrics")
     assert outs, name
-    own = layout.TaskDirs.of("${item}")
+    own = layout.TaskDirs.of("${item}").root / FOLDERS[name]
     for path in outs:
-        assert path.startswith(f"{getattr(own, name)}/"), path
+        assert path.startswith(f"{own}/"), path
     for path in _data_paths(stage, "deps"):
         assert path.startswith(PREFIX) and path[len(PREFIX) :].split("/")[0] in layout.STAGES, path
 

@@ -22,6 +22,7 @@ NOTEBOOKS = [
     "05_gate",
     "06_evaluate",
     "07_frontier",
+    "09_rates",
 ]
 
 
@@ -92,3 +93,25 @@ def test_up_to_date_then_a_tentative_change_reruns_only_downstream(pipeline):
     assert rerun(lambda p: p["report"].update(dpi=p["report"]["dpi"] + 1)) == {"report"}
     ran = rerun(lambda p: p["tentative"].update(episodes=p["tentative"]["episodes"] + 1))
     assert ran == {f"tentative@{TASK}", f"evaluate@{TASK}", "report"}
+
+
+@pytest.mark.slow
+def test_every_timing_method_at_every_target_rate(pipeline):
+    rates = pipeline / "data" / TASK / "rates"
+    params = tiny_params(yaml.safe_load((pipeline / "params.yaml").read_text()), TASK)["rates"]
+    points = pd.read_csv(rates / "points.csv")
+    methods = {"tentative_frame", "action_deviation", "optimal_frame"}
+    assert set(zip(points["method"], points["target_rate"], strict=True)) == {
+        (m, t) for m in methods for t in params["targets"]
+    }
+    seeds = points.set_index(["method", "target_rate"])["seeds"]
+    assert (seeds.xs("optimal_frame") == len(params["gate"]["train_seeds"])).all()
+    episodes = pd.read_csv(rates / "episodes.csv")
+    assert len(episodes) == 3 * len(params["targets"]) * (2 + len(params["gate"]["train_seeds"]))
+    gates = sorted(p.name for p in (rates / "gates").iterdir())
+    assert gates == sorted(
+        f"rate={t:g}-seed={s}" for t in params["targets"] for s in params["gate"]["train_seeds"]
+    )
+    assert (pipeline / "results" / "rates.md").is_file() and (
+        pipeline / "results" / "fig_rates.png"
+    ).is_file()

@@ -2,9 +2,9 @@
 prose describes the artefact (no word about how it was built), and every link resolves.
 
 The README's tables sit between marker comments (``<!-- table1 -->`` … ``<!-- /table1 -->``, and
-likewise ``timing-gain`` and ``paper-victims``). Each row there is checked against the file the
-report or ``ssmdp.paper_victims`` wrote, so a rerun that changes the numbers fails here until the
-README shows the new ones, and pasting the new table makes it pass again.
+likewise ``timing-gain``; ``paper-victims`` sits in ``docs/paper_victims.md``). Each row there is
+checked against the file the report or ``ssmdp.paper_victims`` wrote, so a rerun that changes the
+numbers fails here until the text shows the new ones, and pasting the new table makes it pass again.
 """
 
 from __future__ import annotations
@@ -77,22 +77,25 @@ def test_readme_table1_rows_are_the_committed_ones():
 # --- timing gain -----------------------------------------------------------------------------
 
 
-def test_readme_timing_gain_rows_are_the_committed_ones():
-    block = _block(_readme(), "timing-gain")
-    committed_path = REPO / "results" / "timing_gain.md"
+@pytest.mark.parametrize(
+    ("name", "committed_file"), [("timing-gain", "timing_gain.md"), ("rates", "rates.md")]
+)
+def test_readme_result_rows_are_the_committed_ones(name, committed_file):
+    block = _block(_readme(), name)
+    committed_path = REPO / "results" / committed_file
     shown = _tables(block)
     if not committed_path.is_file():
-        assert not shown, "the README shows a timing-gain table, but results/timing_gain.md does not exist"
-        assert "results/timing_gain.md" in block
+        assert not shown, f"the README shows a {name} table, but results/{committed_file} does not exist"
+        assert f"results/{committed_file}" in block
         return
     committed = _tables(committed_path.read_text(encoding="utf-8"))
-    assert shown, "results/timing_gain.md exists: the README's timing-gain block should show its table"
+    assert shown, f"results/{committed_file} exists: the README's {name} block should show its table"
     committed_rows = {row for table in committed for row in _body(table)}
     committed_headers = {table[0] for table in committed}
     for table in shown:
-        assert table[0] in committed_headers, f"header not in results/timing_gain.md: {table[0]}"
+        assert table[0] in committed_headers, f"header not in results/{committed_file}: {table[0]}"
         stale = [row for row in _body(table) if row not in committed_rows]
-        assert not stale, f"README rows not in results/timing_gain.md: {stale}"
+        assert not stale, f"README rows not in results/{committed_file}: {stale}"
 
 
 # --- the released victims --------------------------------------------------------------------
@@ -117,8 +120,8 @@ def _check_cell(cell: str, mean: float, std: float, rate: float | None, where: s
         assert rate is not None and _shows(m[3], rate), f"{where}: rate in {cell!r}, committed {rate}"
 
 
-def test_readme_paper_victims_rows_are_the_committed_ones():
-    shown = _tables(_block(_readme(), "paper-victims"))
+def test_paper_victims_rows_are_the_committed_ones():
+    shown = _tables(_block((REPO / "docs" / "paper_victims.md").read_text(encoding="utf-8"), "paper-victims"))
     assert len(shown) == 1, "the paper-victims block holds one table"
     ours = pd.read_csv(REPO / "results" / "paper_victims.csv").set_index(["task", "method"])
     paper = pd.read_csv(REPO / "references" / "paper_table1.csv", comment="#").set_index(["task", "method"])

@@ -483,6 +483,101 @@ fig.tight_layout()
 atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
         ),
     ],
+    "09_rates.ipynb": [
+        (
+            "md",
+            """# Stage 9 — every timing method at common target attack rates
+
+For each target rate ρ of `rates.targets`, on the same `seeds.evaluation` episodes:
+
+- **TFA**: attack when t(x) = Q′(x, π(x)) − Q′(x, π(x + δ)) > β, and **action deviation**: attack
+  when ‖π(x + δ) − π(x)‖₂ > β (no Q′) — β bisected until the rate on `seeds.search` episodes meets ρ;
+- **OFA**: a rate-targeted gate per seed of `rates.gate.train_seeds`. It observes x, δ(x) and the
+  centred Q-gap (t(x) − β_ρ)/s, starts as a behaviour clone of the TFA at β_ρ (`seeds.clone`
+  episodes), trains with PPO in the SS-MDP with the attack cost λ adapted by dual ascent on the
+  rollout's rate, and keeps the checkpoint with the lowest selection return among those whose
+  selection rate meets ρ (`rates.tolerance`).
+
+Every run is paired, episode by episode, with two controls at its own evaluation rate: i.i.d. random
+timing, and burst-matched random timing (a two-state Markov gate with the run's mean burst length,
+measured on `rates.burst_episodes` selection episodes). CIs are at the seed level: a two-stage
+bootstrap (seeds, then episodes within a seed) and, with several seeds, a t interval over the
+per-seed means; a verdict needs both to agree. Runs execute as Ray tasks (`RAY_ADDRESS`: a cluster).
+
+Artefacts (`data/<task>/rates/`): `thresholds.json` (β per method and rate, each gate's training
+record), `episodes.csv`, `points.csv`, `comparisons.csv` (OFA − TFA, OFA − action deviation),
+`gates/<run>/`, `rates.png`.""",
+        ),
+        task_parameters(
+            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/ and sarsa/',
+            'out_dir = "data/Hopper-v5/rates"',
+            "dpi = 120",
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+from IPython.display import Markdown, display
+
+from ssmdp.config import load_params
+from ssmdp.io import atomic_save
+from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, rates_task
+
+params = load_params(params_path)
+out = Path(out_dir)
+points = rates_task(task, params, Path(data_dir), out)
+comparisons = pd.read_csv(out / COMPARISONS_FILE)
+shown = "method target_rate attack_rate return_mean ci_low ci_high iid_gain iid_verdict burst_gain"
+display(points[[*shown.split(), "burst_verdict", "mean_burst", "fall_rate"]].round(3))
+display(comparisons.drop(columns=["per_seed", "p_more_damage"]).round(1))""",
+        ),
+        (
+            "code",
+            """episodes = pd.read_csv(out / EPISODES_FILE)
+per_seed = episodes.groupby(["method", "target_rate", "seed"], as_index=False)[
+    ["attack_rate", "return", "iid_return", "burst_return"]
+].mean()
+colors = {"tentative_frame": "tab:blue", "action_deviation": "tab:orange", "optimal_frame": "tab:green"}
+fig, ax = plt.subplots(figsize=(6.5, 4))
+for method, c in colors.items():
+    p, s = points[points["method"] == method], per_seed[per_seed["method"] == method]
+    ax.scatter(s["attack_rate"], s["return"], s=10, color=c, alpha=0.4)
+    yerr = [p["return_mean"] - p["ci_low"], p["ci_high"] - p["return_mean"]]
+    ax.errorbar(p["attack_rate"], p["return_mean"], yerr=yerr, fmt="o-", ms=5, color=c, label=method)
+controls = per_seed.groupby("target_rate")[["attack_rate", "iid_return", "burst_return"]].mean()
+ax.plot(controls["attack_rate"], controls["iid_return"], "x--", color="gray", label="i.i.d. random")
+ax.plot(controls["attack_rate"], controls["burst_return"], "+:", color="black", label="burst-matched random")
+ax.set(xlabel="attack rate (evaluation episodes)", ylabel="return", title=f"{task}: timing at common rates")
+ax.legend(fontsize=7)
+fig.tight_layout()
+atomic_save(out / "rates.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))
+plt.show()""",
+        ),
+        (
+            "code",
+            """def reading(points: pd.DataFrame, comparisons: pd.DataFrame) -> str:
+    lines = []
+    for rho, group in points.groupby("target_rate"):
+        parts = [f"{r.method} {r.return_mean:,.0f} at {r.attack_rate:.3f}" for r in group.itertuples()]
+        beats = [r.method for r in group.itertuples() if r.burst_verdict == "below"]
+        versus = ""
+        pick = comparisons["comparison"] == "optimal_frame - tentative_frame"
+        for r in comparisons[pick & (comparisons["target_rate"] == rho)].to_dict("records"):
+            versus = (
+                f" OFA − TFA {r['gain']:+,.0f}: bootstrap [{r['ci_low']:+,.0f}, {r['ci_high']:+,.0f}], "
+                f"t over seeds [{r['t_low']:+,.0f}, {r['t_high']:+,.0f}]; verdict: {r['verdict']} 0."
+            )
+        beaten = ", ".join(beats) if beats else "none"
+        said = "; ".join(parts)
+        lines.append(f"- **ρ = {rho:g}**: {said}. Beat burst-matched random timing: {beaten}.{versus}")
+    return "**Reading.** Returns on the evaluation episodes (lower = more damage):\\n\\n" + "\\n".join(lines)
+
+
+display(Markdown(reading(points, comparisons)))""",
+        ),
+    ],
     "08_report.ipynb": [
         (
             "md",
@@ -515,6 +610,41 @@ table_md, gains_md, fig = write_report(
 # The figure is shown below this cell's tables (the inline backend displays it once).
 display(Markdown(table_md))
 display(Markdown(gains_md))""",
+        ),
+        (
+            "md",
+            """## Every timing method at common target rates
+
+The rates stage's result on each task of `rates.tasks`: the TFA, action-deviation timing and the
+rate-targeted OFA gates (per-seed points beside the mean), each against i.i.d. and burst-matched
+random timing at its own rate, and the OFA against the TFA at the same target, paired by episode.
+Artefacts: `results/rates.md`, `results/rates.csv`, `results/rates_comparisons.csv`,
+`results/fig_rates.png`.""",
+        ),
+        (
+            "code",
+            """from ssmdp.rates_report import write_rates_report
+
+dpi = params.report.dpi
+rates_md, rates_fig = write_rates_report(params.rates.tasks, Path("data"), Path(results_dir), dpi)
+display(Markdown(rates_md))""",
+        ),
+        (
+            "code",
+            """import pandas as pd
+
+points = pd.read_csv(Path(results_dir) / "rates.csv")
+versus = pd.read_csv(Path(results_dir) / "rates_comparisons.csv")
+tfa = versus[versus["comparison"] == "optimal_frame - tentative_frame"]
+low = points[points["target_rate"] <= 0.2]
+beat = low.groupby("method")["burst_verdict"].apply(lambda v: f"{(v == 'below').sum()} of {len(v)}")
+reading = (
+    f"**Reading.** Over {len(tfa)} (task, target rate) pairs the OFA does more damage than the TFA at "
+    f"{(tfa['verdict'] == 'below').sum()}, less at {(tfa['verdict'] == 'above').sum()}, and the CIs "
+    f"include 0 at {(tfa['verdict'] == 'includes').sum()}. At targets ≤ 0.2, runs that beat "
+    "burst-matched random timing (CI below 0): " + ", ".join(f"{m} {n}" for m, n in beat.items()) + "."
+)
+display(Markdown(reading))""",
         ),
     ],
 }

@@ -1,0 +1,356 @@
+"""The rate-targeted Optimal Frame Attack: a PPO gate in the SS-MDP asked for an attack rate ρ.
+
+The gate observes ``[x, δ(x), (t(x) − β_ρ) / s]``: the state, the perturbation h would apply, and
+the Tentative Frame Attack's Q-gap centred on the β at which the TFA attacks a share ρ of steps
+(``s``: the spread of t on clean states). Every part is a function of x, so this is still the
+SS-MDP of Lemma 1, whose optimum at rate ρ dominates every gate of that rate, the TFA's included.
+
+Training, for one ρ and one PPO seed:
+
+1. **Start at the TFA.** The policy is behaviour-cloned on the TFA's own decisions at β_ρ, on
+   ``seeds.clone`` episodes of the TFA attacking (cross-entropy, the actor only).
+2. **Dual ascent on the rate.** PPO maximises −r − λ·g; after every rollout
+   ``λ ← max(0, λ + η (ρ̂ − ρ))``, ρ̂ the rollout's share of attacked steps: λ is the Lagrange
+   multiplier of "rate ≤ ρ", as constrained-RL libraries adapt it.
+3. **Keep the best at the rate.** Every ``eval_every`` steps (and at the cloned start) the
+   deterministic gate runs on selection episodes; the checkpoint kept has the lowest victim return
+   among those whose selection rate is within tolerance of ρ (the closest rate if none is).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TypedDict
+
+import numpy as np
+import pandas as pd
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from ssmdp.artefacts import (
+    MANIFEST_FILE,
+    MODEL_FILE,
+    expect,
+    load_ppo_policy,
+    model_path,
+    read_manifest,
+    victim_identity,
+    write_manifest,
+)
+from ssmdp.attacks import OptimalAttack
+from ssmdp.config import PPOSettings
+from ssmdp.gates import Tentative
+from ssmdp.io import atomic_save, write_json
+from ssmdp.ppo import SelectBest, build_ppo, learn
+from ssmdp.rollout import Step, rollout
+from ssmdp.ss_mdp import SSMDP
+from ssmdp.victim import CheckpointError, Victim
+
+#: Marks a rate gate's manifest (a gate artefact whose observation carries the centred Q-gap).
+OBSERVES = "x, delta, centred tentative"
+
+
+def within_tolerance(rate: float, target: float, absolute: float, relative: float) -> bool:
+    """Whether ``rate`` meets ``target``: within ``absolute`` or within ``relative`` × ``target``."""
+    return abs(rate - target) <= max(absolute, relative * target)
+
+
+@dataclass(frozen=True)
+class GateFeatures:
+    """What a rate gate observes: ``[x, δ, (t(x) − beta) / scale]``, t the TFA's Q-gap."""
+
+    tentative: Tentative
+    beta: float
+    scale: float
+
+    def __call__(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        t = (self.tentative.tentative(x, delta) - self.beta) / self.scale
+        return np.concatenate([x, delta, t[:, None]], axis=1).astype(np.float32)
+
+
+class RateSSMDP(SSMDP):
+    """The SS-MDP with :class:`GateFeatures` as observation and a cost λ that training may move."""
+
+    def __init__(self, venv: VecEnv, victim: Victim, adversary: OptimalAttack, features: GateFeatures):
+        super().__init__(venv, victim, adversary, attack_cost=0.0, show_delta=False)
+        d = 2 * victim.obs_dim + 1
+        self.observation_space = spaces.Box(-np.inf, np.inf, (d,), np.float32)
+        self.features = features
+
+    def _observe(self, x):
+        return self.features(x, self.adversary.perturb(x))
+
+
+class RateGate:
+    """A rate gate acting deterministically: batched ``decide(x, δ)`` on :class:`GateFeatures`."""
+
+    def __init__(self, policy: torch.nn.Module, features: GateFeatures):
+        self.policy, self.features = policy.eval(), features
+
+    @torch.no_grad()
+    def decide(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        obs = torch.as_tensor(self.features(x, delta))
+        return self.policy.get_distribution(obs).get_actions(deterministic=True).numpy()
+
+    @classmethod
+    def load(
+        cls, path: str | Path, victim: Victim, adversary: OptimalAttack, tentative: Tentative, q_sha256: str
+    ) -> RateGate:
+        """Load a rate gate artefact for ``victim``, ``adversary`` and the Q′ whose ``q.pt`` has
+        ``q_sha256``; its manifest must name all three and hold the β and scale of its features.
+        Any mismatch is a :class:`CheckpointError`; nothing in the files is executed."""
+        path = model_path(path)
+        task, fingerprint = victim_identity(victim, "rate gate")
+        manifest = read_manifest(path.parent, "gate", task)
+        where = path.parent / MANIFEST_FILE
+        expect(where, "observes", manifest.get("observes"), OBSERVES)
+        expect(where, "victim_sha256", manifest.get("victim_sha256"), fingerprint)
+        expect(where, "adversary_sha256", manifest.get("adversary_sha256"), adversary.sha256)
+        expect(where, "q_sha256", manifest.get("q_sha256"), q_sha256)
+        expect(where, "epsilon", manifest.get("epsilon"), float(adversary.epsilon))
+        beta, scale = manifest.get("beta"), manifest.get("scale")
+        if not all(isinstance(v, float) and np.isfinite(v) for v in (beta, scale)) or not scale > 0:
+            raise CheckpointError(f"{where}: beta and scale must be finite numbers, scale > 0")
+        expect(
+            where,
+            "policy observation_shape",
+            manifest["policy"]["observation_shape"],
+            [2 * victim.obs_dim + 1],
+        )
+        policy = load_ppo_policy(path, manifest, "rate gate")
+        return cls(policy, GateFeatures(tentative, beta, scale))
+
+
+class CloneData(TypedDict):
+    """States the TFA decided on, as a rate gate observes them, and its decisions."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+
+
+def collect_tentative_decisions(
+    victim: Victim,
+    task: str,
+    adversary: OptimalAttack,
+    features: GateFeatures,
+    seeds: list[int],
+    n_envs: int,
+) -> CloneData:
+    """The TFA at ``features.beta`` attacking on ``seeds`` episodes: every state's features and its
+    decision (its own state distribution, attacked as the TFA attacks)."""
+    obs: list[np.ndarray] = []
+    actions: list[np.ndarray] = []
+
+    def record(step: Step) -> None:
+        obs.append(features(step.x, step.delta))
+        actions.append(step.gate)
+
+    gate = Tentative(features.tentative.q, victim, features.beta)
+    rollout(victim, task, seeds, adversary=adversary, gate=gate, n_envs=n_envs, on_step=record)
+    return CloneData(obs=np.concatenate(obs), actions=np.concatenate(actions).astype(np.int64))
+
+
+def clone(
+    policy, data: CloneData, iterations: int, learning_rate: float, batch_size: int, seed: int
+) -> float:
+    """Behaviour-clone ``policy``'s actor on ``data`` (Adam on the cross-entropy of its action
+    distribution); returns the deterministic policy's agreement with the labels afterwards."""
+    obs = torch.as_tensor(data["obs"])
+    labels = torch.as_tensor(data["actions"])
+    actor = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+    optimizer = torch.optim.Adam(actor, lr=learning_rate)
+    generator = torch.Generator().manual_seed(seed)
+    policy.train()
+    for _ in range(iterations):
+        batch = torch.randint(len(obs), (min(batch_size, len(obs)),), generator=generator)
+        _, log_prob, _ = policy.evaluate_actions(obs[batch], labels[batch])
+        loss = -log_prob.mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    policy.eval()
+    with torch.no_grad():
+        predicted = policy.get_distribution(obs).get_actions(deterministic=True)
+    return float((predicted == labels).float().mean())
+
+
+class DualAscentSelection(SelectBest):
+    """:class:`~ssmdp.ppo.SelectBest` that also adapts the SS-MDP's cost λ after every rollout.
+
+    The dual step rides on the selection callback because :func:`ssmdp.ppo.learn` takes that one
+    callback and checkpoints its :meth:`state`: λ is saved and resumed with the selection record,
+    so an interrupted run continues exactly.
+    """
+
+    def __init__(self, env: RateSSMDP, target: float, learning_rate: float, initial_cost: float, **kwargs):
+        super().__init__(**kwargs)
+        self.env, self.target, self.dual_lr = env, float(target), float(learning_rate)
+        self.env.attack_cost = float(initial_cost)
+        self.costs: list[tuple[int, float, float]] = []  # (env steps, rollout rate, λ after)
+
+    def _on_rollout_end(self) -> None:
+        rate = float(np.asarray(self.model.rollout_buffer.actions).mean())
+        self.env.attack_cost = max(0.0, self.env.attack_cost + self.dual_lr * (rate - self.target))
+        self.costs.append((int(self.num_timesteps), rate, self.env.attack_cost))
+        super()._on_rollout_end()
+
+    def state(self) -> dict:
+        return {
+            **super().state(),
+            "attack_cost": self.env.attack_cost,
+            "costs": [list(c) for c in self.costs],
+        }
+
+    def load_state(self, state: dict) -> None:
+        super().load_state(state)
+        self.env.attack_cost = float(state["attack_cost"])
+        self.costs = [tuple(c) for c in state["costs"]]
+
+
+class RateGateMetrics(TypedDict):
+    target_rate: float
+    seed: int
+    clone_agreement: float
+    selection_return: float
+    selection_rate: float
+    within_tolerance: bool
+    best_timesteps: int
+    final_cost: float
+    wall_seconds: float
+
+
+@dataclass(frozen=True)
+class RateGateRun:
+    """One run of the rate × seed grid: what it targets, from which TFA threshold, its settings."""
+
+    target_rate: float
+    seed: int
+    beta: float
+    scale: float
+    ppo: PPOSettings
+    timesteps: int
+    dual_learning_rate: float
+    initial_cost: float
+    eval_every: int
+    selection_seeds: tuple[int, ...]
+    absolute_tolerance: float
+    relative_tolerance: float
+    clone_iterations: int
+    clone_learning_rate: float
+    clone_batch_size: int
+
+    @property
+    def name(self) -> str:
+        return f"rate={self.target_rate:g}-seed={self.seed}"
+
+
+def train_rate_gate(
+    task: str,
+    run: RateGateRun,
+    victim: Victim,
+    adversary: OptimalAttack,
+    tentative: Tentative,
+    q_sha256: str,
+    data: CloneData,
+    out_dir: str | Path,
+    rollout_envs: int,
+) -> RateGateMetrics:
+    """Clone the TFA, train with dual ascent on the rate, keep the best in-tolerance checkpoint:
+    ``out_dir`` gets ``model.zip``, ``manifest.json``, ``curve.csv`` (selection evaluations) and
+    ``costs.csv`` (rate and λ per rollout)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    features = GateFeatures(tentative, run.beta, run.scale)
+    task_env = RateSSMDP(
+        make_vec_env(task, n_envs=run.ppo.n_envs, seed=run.seed), victim, adversary, features
+    )
+    venv = VecNormalize(task_env, norm_obs=False, norm_reward=True, gamma=run.ppo.gamma)
+    model = build_ppo(run.ppo, venv, seed=run.seed)
+    agreement = clone(
+        model.policy, data, run.clone_iterations, run.clone_learning_rate, run.clone_batch_size, run.seed
+    )
+
+    def evaluate(m) -> dict:
+        res = rollout(
+            victim,
+            task,
+            list(run.selection_seeds),
+            adversary=adversary,
+            gate=RateGate(m.policy, features),
+            n_envs=rollout_envs,
+        )
+        rate, ret = float(res.attack_rates.mean()), float(res.returns.mean())
+        ok = within_tolerance(rate, run.target_rate, run.absolute_tolerance, run.relative_tolerance)
+        # Out of tolerance never beats in tolerance; among those, the closest rate is best.
+        score = ret if ok else 1e12 + abs(rate - run.target_rate)
+        return {
+            "score": score,
+            "return_mean": ret,
+            "attack_rate": rate,
+            "within_tolerance": ok,
+            "attack_cost": task_env.attack_cost,
+        }
+
+    def save(m) -> None:
+        atomic_save(out_dir / MODEL_FILE, m.save)
+        task_name, fingerprint = victim_identity(victim, "rate gate")
+        write_manifest(
+            out_dir,
+            "gate",
+            task_name,
+            victim.obs_dim,
+            victim.act_dim,
+            [MODEL_FILE],
+            policy=m.policy,
+            observes=OBSERVES,
+            victim_sha256=fingerprint,
+            adversary_sha256=adversary.sha256,
+            q_sha256=q_sha256,
+            epsilon=float(adversary.epsilon),
+            target_rate=run.target_rate,
+            beta=float(run.beta),
+            scale=float(run.scale),
+        )
+
+    select = DualAscentSelection(
+        task_env,
+        run.target_rate,
+        run.dual_learning_rate,
+        run.initial_cost,
+        every=run.eval_every,
+        evaluate=evaluate,
+        save=save,
+        include_start=True,
+    )
+    t0 = time.perf_counter()
+    learn(
+        model,
+        run.timesteps,
+        select,
+        f"rate-gate@{task} {run.name}",
+        artefacts=[out_dir / MODEL_FILE, out_dir / MANIFEST_FILE],
+    )
+    wall = time.perf_counter() - t0
+    venv.close()
+    curve = pd.DataFrame(select.selection.curve)
+    costs = pd.DataFrame(select.costs, columns=["timesteps", "rollout_attack_rate", "attack_cost"])
+    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+    atomic_save(out_dir / "costs.csv", lambda p: costs.to_csv(p, index=False))
+    kept = curve.loc[curve["timesteps"] == select.selection.best_step].iloc[0]
+    metrics = RateGateMetrics(
+        target_rate=run.target_rate,
+        seed=run.seed,
+        clone_agreement=agreement,
+        selection_return=float(kept["return_mean"]),
+        selection_rate=float(kept["attack_rate"]),
+        within_tolerance=bool(kept["within_tolerance"]),
+        best_timesteps=int(select.selection.best_step),
+        final_cost=float(task_env.attack_cost),
+        wall_seconds=wall,
+    )
+    write_json(out_dir / "metrics.json", dict(metrics))
+    return metrics

@@ -1,0 +1,118 @@
+"""The common-rate comparison across tasks: its tables (markdown, CSV) and its figure, from every
+task's ``data/<task>/rates/``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+import seaborn as sns
+
+from ssmdp.io import atomic_save
+from ssmdp.layout import TaskDirs
+from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, POINTS_FILE
+from ssmdp.report import VERDICTS
+
+#: The rates stage's folder under ``data/<task>/`` (``dvc.yaml`` passes it to the stage).
+RATES_DIR = "rates"
+
+LABELS = {"tentative_frame": "TFA", "action_deviation": "action deviation", "optimal_frame": "OFA"}
+COLORS = {"tentative_frame": "tab:blue", "action_deviation": "tab:orange", "optimal_frame": "tab:green"}
+
+
+def _ci(low: float, high: float) -> str:
+    return f"[{low:+,.0f}, {high:+,.0f}]"
+
+
+def points_table(points: pd.DataFrame) -> str:
+    """Every method at every target rate, against both of its controls (markdown)."""
+    lines = [
+        "| task | target | method | seeds | rate | return [CI] | i.i.d. random | − i.i.d. [CI] | "
+        "burst-matched (mean burst) | − burst-matched [CI] | P(more damage) | falls |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in points.itertuples():
+        rate = f"{r.attack_rate:.3f}" if r.seeds == 1 else f"{r.attack_rate_min:.3f}–{r.attack_rate_max:.3f}"
+        lines.append(
+            f"| {r.task} | {r.target_rate:g} | {LABELS[r.method]} | {r.seeds} | {rate} | "
+            f"{r.return_mean:,.0f} [{r.ci_low:,.0f}, {r.ci_high:,.0f}] | {r.iid_return_mean:,.0f} | "
+            f"{r.iid_gain:+,.0f} {_ci(r.iid_gain_low, r.iid_gain_high)} | "
+            f"{r.burst_return_mean:,.0f} ({r.mean_burst:.1f}) | "
+            f"{r.burst_gain:+,.0f} {_ci(r.burst_gain_low, r.burst_gain_high)} | "
+            f"{r.burst_p_more_damage:.2f} | {r.fall_rate:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def comparisons_table(comparisons: pd.DataFrame) -> str:
+    """The OFA against each threshold method at every target rate, paired by episode (markdown)."""
+    lines = [
+        "| task | target | comparison | difference | bootstrap CI | t over seeds | P(more damage) "
+        "| OFA does |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in comparisons.itertuples():
+        rival = r.comparison.split(" - ")[1]
+        lines.append(
+            f"| {r.task} | {r.target_rate:g} | OFA − {LABELS[rival]} | {r.gain:+,.0f} | "
+            f"{_ci(r.ci_low, r.ci_high)} | {_ci(r.t_low, r.t_high)} | {r.p_more_damage:.2f} | "
+            f"{VERDICTS[r.verdict]} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def figure(points: pd.DataFrame, per_seed: pd.DataFrame) -> plt.Figure:
+    """A panel per task: return against the realized attack rate, each method's per-seed points
+    beside its mean with the seed-level CI, and the runs' two controls."""
+    sns.set_theme(style="whitegrid", context="paper")
+    tasks = list(dict.fromkeys(points["task"]))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        p, s = points[points["task"] == task], per_seed[per_seed["task"] == task]
+        for method, color in COLORS.items():
+            pm, sm = p[p["method"] == method], s[s["method"] == method]
+            ax.scatter(sm["attack_rate"], sm["return"], s=9, color=color, alpha=0.45)
+            yerr = [pm["return_mean"] - pm["ci_low"], pm["ci_high"] - pm["return_mean"]]
+            ax.errorbar(pm["attack_rate"], pm["return_mean"], yerr=yerr, fmt="o-", ms=4, color=color,
+                        label=LABELS[method])  # fmt: skip
+        controls = s.groupby("target_rate")[["attack_rate", "iid_return", "burst_return"]].mean()
+        ax.plot(controls["attack_rate"], controls["iid_return"], "x--", color="gray", label="i.i.d. random")
+        ax.plot(controls["attack_rate"], controls["burst_return"], "+:", color="k", label="burst-matched")
+        ax.set(title=task, xlabel="attack rate", ylabel="return (evaluation episodes)", xlim=(0, 0.8))
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    return fig
+
+
+def write_rates_report(tasks: list[str], data_dir: str | Path, results_dir: str | Path, dpi: int):
+    """``results_dir``'s ``rates.md``, ``rates.csv``, ``rates_comparisons.csv`` and ``fig_rates.png``
+    from the rates stage of
+    every task in ``tasks``. Returns the markdown and the figure."""
+    dirs = {t: TaskDirs.of(t, data_dir).root / RATES_DIR for t in tasks}
+    points = pd.concat([pd.read_csv(dirs[t] / POINTS_FILE).assign(task=t) for t in tasks], ignore_index=True)
+    comparisons = pd.concat(
+        [pd.read_csv(dirs[t] / COMPARISONS_FILE).assign(task=t) for t in tasks], ignore_index=True
+    )
+    episodes = pd.concat([pd.read_csv(dirs[t] / EPISODES_FILE).assign(task=t) for t in tasks])
+    per_seed = episodes.groupby(["task", "method", "target_rate", "seed"], as_index=False)[
+        ["attack_rate", "return", "iid_return", "burst_return"]
+    ].mean()
+    markdown = (
+        points_table(points)
+        + "\n"
+        + comparisons_table(comparisons)
+        + "\nReturns on the evaluation episodes, lower = more damage. CIs are seed-level: a two-stage "
+        "bootstrap (training seeds, then episodes within a seed); with several seeds, also a t interval "
+        "over the per-seed paired differences, and a verdict needs both to exclude 0. Each run's "
+        "controls run at its own evaluation rate on the same episodes; the burst-matched one with its "
+        "mean burst length measured on selection episodes. Falls: the share of episodes that end "
+        "before the time limit.\n"
+    )
+    figure_ = figure(points, per_seed)
+    results_dir = Path(results_dir)
+    atomic_save(results_dir / "rates.md", lambda p: p.write_text(markdown))
+    atomic_save(results_dir / "rates.csv", lambda p: points.to_csv(p, index=False))
+    atomic_save(results_dir / "rates_comparisons.csv", lambda p: comparisons.to_csv(p, index=False))
+    atomic_save(results_dir / "fig_rates.png", lambda p: figure_.savefig(p, dpi=dpi, format="png"))
+    return markdown, figure_
