@@ -539,6 +539,57 @@ stages:
             x_label: attack rate
             y_label: return (evaluation episodes)
 
+  burst_diagnostic:
+    foreach: ${burst_diagnostic.tasks}
+    do:
+      cmd: >-
+        python -m ssmdp.stage burst_diagnostic@${item} notebooks/10_burst_diagnostic.ipynb
+        executed/${item}/10_burst_diagnostic.ipynb -p task ${item} -p data_dir data/${item}
+        -p out_dir data/${item}/burst_diagnostic
+      deps:
+        - notebooks/10_burst_diagnostic.ipynb
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/manifest.json
+        - data/${item}/sarsa/q.pt
+        - data/${item}/sarsa/manifest.json
+        - data/${item}/tentative/beta.json
+        - ssmdp/artefacts.py
+        - ssmdp/attacks.py
+        - ssmdp/burst_diagnostic.py
+        - ssmdp/envs.py
+        - ssmdp/gates.py
+        - ssmdp/ibp.py
+        - ssmdp/io.py
+        - ssmdp/layout.py
+        - ssmdp/rollout.py
+        - ssmdp/sarsa.py
+        - ssmdp/seeds.py
+        - ssmdp/victim.py
+      params:
+        - epsilon.${item}
+        - seeds.sarsa_diagnostic
+        - torch_threads
+        - burst_diagnostic.episodes
+        - burst_diagnostic.states
+        - burst_diagnostic.bursts
+        - burst_diagnostic.horizons
+      outs:
+        - data/${item}/burst_diagnostic/summary.csv:
+            cache: false
+            persist: true
+        - data/${item}/burst_diagnostic/states.csv:
+            cache: false
+            persist: true
+        - data/${item}/burst_diagnostic/auc.png:
+            cache: false
+            persist: true
+        - executed/${item}/10_burst_diagnostic.ipynb:
+            cache: false
+            persist: true
+
   report:
     cmd: python -m ssmdp.stage report notebooks/08_report.ipynb executed/08_report.ipynb
     deps:
@@ -546,6 +597,7 @@ stages:
       - references/paper_table1.csv
       - ssmdp/artefacts.py
       - ssmdp/attacks.py
+      - ssmdp/burst_diagnostic.py
       - ssmdp/checkpoint.py
       - ssmdp/envs.py
       - ssmdp/gates.py
@@ -565,8 +617,8 @@ stages:
       - ssmdp/ss_mdp.py
       - ssmdp/timing_baselines.py
       - ssmdp/victim.py
-      # The report reads every task's data/<task>/evaluate/, data/<task>/frontier/points.csv and
-      # data/<task>/rates/.
+      # The report reads every task's data/<task>/evaluate/, data/<task>/frontier/episodes.csv,
+      # data/<task>/rates/ and data/<task>/burst_diagnostic/summary.csv.
       # DVC cannot list per-task files of a task list, so the dep is data/ as a whole; executed
       # notebooks live in executed/, outside it, and every file under data/<task>/ is upstream of
       # those, so the report reruns exactly when one of its inputs can have changed.
@@ -575,6 +627,7 @@ stages:
       - frame_attack_tasks
       - gate.frontier.tasks
       - rates.tasks
+      - burst_diagnostic.tasks
       - epsilon
       - seeds.timing_control
       - evaluate.bootstrap_reps
@@ -608,6 +661,9 @@ stages:
           cache: false
           persist: true
       - results/fig_rates.png:
+          cache: false
+          persist: true
+      - results/burst_diagnostic.md:
           cache: false
           persist: true
       - executed/08_report.ipynb:

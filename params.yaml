@@ -254,7 +254,7 @@ gate:
 # gates (cloned from the TFA at that beta, then PPO with the attack cost adapted by dual ascent), and
 # for each run i.i.d. and burst-matched random timing at its rate.
 rates:
-  tasks: [Hopper-v5]
+  tasks: [Hopper-v5, Walker2d-v5]
   targets: [0.05, 0.1, 0.2, 0.4, 0.7]
   tolerance: {absolute: 0.02, relative: 0.2}  # a rate meets its target within either
   search:
@@ -270,11 +270,23 @@ rates:
     timesteps:
       Hopper-v5: 300000
       Walker2d-v5: 300000
+      Ant-v5: 300000
     dual_learning_rate: 1.0 # reward units per unit of (rollout rate - target)
     initial_cost: 1.0       # lambda at the start (reward units per attacked step)
     eval_every: 100000
     selection_episodes: 50  # seeds.gate_selection
   burst_episodes: 20        # seeds.gate_selection episodes each method's mean burst is measured on
+
+# Does t(x) rank the states where attacking makes the victim fall? At states of the TFA's own
+# episodes (at beta*) and clean ones: attack for k steps or not, then go on as the TFA; the target is
+# "the burst branch falls within H steps and the other does not", recomputed with the solver's warm
+# start zeroed to check that it reproduces.
+burst_diagnostic:
+  tasks: [Hopper-v5, Walker2d-v5, Ant-v5]
+  episodes: 10              # seeds.sarsa_diagnostic episodes: half under the TFA, half clean
+  states: 200
+  bursts: [5, 20]           # steps k of the burst
+  horizons: [50, 200]       # steps H after the state
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:

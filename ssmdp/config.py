@@ -451,6 +451,22 @@ class RateSettings(_Strict):
     )
 
 
+class BurstDiagnosticSettings(_Strict):
+    """Whether t(x) ranks the states where a burst of attacks makes the victim fall."""
+
+    tasks: TaskList = Field(description="the tasks the stage runs for: a subset of frame_attack_tasks")
+    episodes: Annotated[int, Field(ge=2, le=SEED_SPAN)] = Field(
+        description="seeds.sarsa_diagnostic episodes the states come from: half under the TFA, half clean"
+    )
+    states: PositiveInt = Field(description="states drawn uniformly from those episodes")
+    bursts: Annotated[list[PositiveInt], Field(min_length=1), AfterValidator(_increasing)] = Field(
+        description="steps k of the burst of attacks each state is tried with (increasing)"
+    )
+    horizons: Annotated[list[PositiveInt], Field(min_length=1), AfterValidator(_increasing)] = Field(
+        description="steps H after the state within which a fall counts (increasing)"
+    )
+
+
 class EvaluateSettings(_Strict):
     """The final evaluation of every method."""
 
@@ -489,6 +505,7 @@ class Params(_Strict):
     tentative: TentativeSettings
     gate: GateSettings
     rates: RateSettings
+    burst_diagnostic: BurstDiagnosticSettings
     evaluate: EvaluateSettings
     report: ReportSettings
 
@@ -508,11 +525,12 @@ class Params(_Strict):
             for i, t in enumerate(self.gate.frontier.tasks)
             if t not in self.frame_attack_tasks
         ]
-        problems += [
-            (("rates", "tasks", i), f"{t} is not in frame_attack_tasks {self.frame_attack_tasks}", t)
-            for i, t in enumerate(self.rates.tasks)
-            if t not in self.frame_attack_tasks
-        ]
+        for key, tasks in (("rates", self.rates.tasks), ("burst_diagnostic", self.burst_diagnostic.tasks)):
+            problems += [
+                ((key, "tasks", i), f"{t} is not in frame_attack_tasks {self.frame_attack_tasks}", t)
+                for i, t in enumerate(tasks)
+                if t not in self.frame_attack_tasks
+            ]
         per_task = {
             ("epsilon",): self.epsilon,
             ("source",): self.source,

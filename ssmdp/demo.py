@@ -89,6 +89,8 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
         raw["rates"]["gate"].update(
             train_seeds=[1, 2], timesteps={task: 256}, eval_every=128, selection_episodes=2
         )
+    if "burst_diagnostic" in raw:
+        raw["burst_diagnostic"].update(tasks=[task], episodes=2, states=3, bursts=[1, 2], horizons=[3, 5])
     if "evaluate" in raw:
         raw["evaluate"].update(episodes=3, random_rates=[0.5], bootstrap_reps=50)
     return raw

@@ -46,8 +46,10 @@ def paper_victim_params(raw: dict, release: Path, tasks: list[str]) -> dict:
     """``raw`` (the repo's params.yaml) with ``tasks`` imported from the release directory."""
     raw = yaml.safe_load(yaml.safe_dump(raw))  # a deep copy
     raw["tasks"] = raw["frame_attack_tasks"] = list(tasks)
-    frontier = raw["gate"]["frontier"]
-    frontier["tasks"] = [t for t in frontier["tasks"] if t in tasks]
+    # The stages that run for a subset of the tasks keep theirs among the imported ones (or, if none
+    # is, run for all of them: a task list may not be empty).
+    for section in (raw["gate"]["frontier"], raw["rates"], raw["burst_diagnostic"]):
+        section["tasks"] = [t for t in section["tasks"] if t in tasks] or list(tasks)
     raw["source"] = {t: {"atla": str((release / RELEASE_FILES[t]).resolve())} for t in tasks}
     return raw
 

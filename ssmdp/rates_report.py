@@ -29,7 +29,7 @@ def points_table(points: pd.DataFrame) -> str:
     """Every method at every target rate, against both of its controls (markdown)."""
     lines = [
         "| task | target | method | seeds | rate | return [CI] | i.i.d. random | − i.i.d. [CI] | "
-        "burst-matched (mean burst) | − burst-matched [CI] | P(more damage) | falls |",
+        "burst-matched (mean burst) | − burst-matched [CI] | P(more damage than it) | falls |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in points.itertuples():

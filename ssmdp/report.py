@@ -218,6 +218,30 @@ def fig2(data: pd.DataFrame) -> plt.Figure:
     return fig
 
 
+def burst_diagnostic_table(summaries: dict[str, pd.DataFrame]) -> str:
+    """Per task, burst length k and horizon H: t(x)'s ROC AUC for "a k-step burst here makes the
+    victim fall within H steps and no burst does not", and whether that target reproduces (markdown)."""
+    lines = [
+        "| task | k | H | states | targets | AUC of t(x) | return lost: t's top 5 % | rest | "
+        "reproduces (Spearman) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task, d in summaries.items():
+        for r in d.itertuples():
+            auc = "—" if pd.isna(r.auc) else f"{r.auc:.2f}"
+            lines.append(
+                f"| {task} | {r.burst} | {r.horizon} | {r.states} | {r.positives} | {auc} | "
+                f"{r.loss_top5:+,.1f} | {r.loss_rest:+,.1f} | {r.reproducibility_spearman:.3f} |"
+            )
+    note = (
+        "\nStates of `seeds.sarsa_diagnostic` episodes, half under the TFA at β*, half clean; from each, "
+        "h for k steps or not, then both branches go on as the TFA. Return lost: the no-burst branch's "
+        "return over H steps minus the burst branch's. Reproduces: the Spearman correlation of the "
+        "return lost with its recomputation with the solver's warm start zeroed. — : no target state.\n"
+    )
+    return "\n".join(lines) + "\n" + note
+
+
 def metrics(summaries: dict[str, dict]) -> dict:
     """Per task, for ``dvc metrics show``: each method's mean and rate, each frame attack's timing gain."""
     out = {}

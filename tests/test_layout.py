@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from ssmdp import layout
+from ssmdp.burst_diagnostic import FOLDER as BURST_DIAGNOSTIC_DIR
 from ssmdp.rates_report import RATES_DIR
 
 from helpers import REPO
@@ -18,8 +19,13 @@ from helpers import REPO
 STAGES = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
 PER_TASK = {name: s["do"] for name, s in STAGES.items() if "foreach" in s}
 PREFIX = f"{layout.DATA}/${{item}}/"
-#: Every per-task stage's folder: the layout's, and the rates stage's (named where the report reads it).
-FOLDERS = {**{name: name for name in layout.STAGES}, "rates": RATES_DIR}
+#: Every per-task stage's folder: the layout's, the rates stage's (named where the report reads it) and
+#: the burst diagnostic's.
+FOLDERS = {
+    **{name: name for name in layout.STAGES},
+    "rates": RATES_DIR,
+    "burst_diagnostic": BURST_DIAGNOSTIC_DIR,
+}
 
 
 def _paths(entries) -> list[str]:

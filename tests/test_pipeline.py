@@ -23,6 +23,7 @@ NOTEBOOKS = [
     "06_evaluate",
     "07_frontier",
     "09_rates",
+    "10_burst_diagnostic",
 ]
 
 

@@ -578,6 +578,67 @@ plt.show()""",
 display(Markdown(reading(points, comparisons)))""",
         ),
     ],
+    "10_burst_diagnostic.ipynb": [
+        (
+            "md",
+            """# Stage 10 — does t(x) pick the states where attacking makes the victim fall?
+
+At states where the TFA decides — `burst_diagnostic.states` drawn from `burst_diagnostic.episodes`
+`seeds.sarsa_diagnostic` episodes, half run under the TFA at β*, half clean — two branches start from
+the MuJoCo state: attack for k steps (`burst_diagnostic.bursts`) or not, then both go on as the TFA.
+The target is "the burst branch falls within H steps (`burst_diagnostic.horizons`) and the other
+does not"; the diagnostic is t(x)'s ROC AUC for it, with the burst's mean return loss in t's top 5 %
+of states against the rest. Every branch is recomputed with the solver's warm start zeroed: the
+Spearman correlation of the two computations' losses says whether the target reproduces.
+
+Artefacts (`data/<task>/burst_diagnostic/`): `summary.csv` (one row per k and H), `states.csv`,
+`auc.png`.""",
+        ),
+        task_parameters(
+            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/, sarsa/ and tentative/',
+            'out_dir = "data/Hopper-v5/burst_diagnostic"',
+            "dpi = 120",
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import matplotlib.pyplot as plt
+import pandas as pd
+from IPython.display import Markdown, display
+
+from ssmdp.burst_diagnostic import burst_diagnostic_task
+from ssmdp.config import load_params
+from ssmdp.io import atomic_save
+
+params = load_params(params_path)
+out = Path(out_dir)
+summary = burst_diagnostic_task(task, params, Path(data_dir), out)
+display(summary.round(3))""",
+        ),
+        (
+            "code",
+            """states = pd.read_csv(out / "states.csv")
+fig, axes = plt.subplots(1, len(summary), figsize=(3.2 * len(summary), 3), squeeze=False)
+for ax, row in zip(axes[0], summary.itertuples(), strict=True):
+    d = states[(states["burst"] == row.burst) & (states["horizon"] == row.horizon)]
+    ax.scatter(d["t"], d["loss"], s=8, c=d["target"].map({True: "tab:red", False: "tab:gray"}))
+    ax.set(title=f"k={row.burst}, H={row.horizon}: AUC {row.auc:.2f}", xlabel="t(x)", ylabel="return lost")
+fig.tight_layout()
+atomic_save(out / "auc.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))
+plt.show()""",
+        ),
+        (
+            "code",
+            """lines = [
+    f"- k = {r.burst}, H = {r.horizon}: {r.positives} of {r.states} states are targets; AUC {r.auc:.2f}; "
+    f"return lost {r.loss_top5:,.1f} in t's top 5 % against {r.loss_rest:,.1f} elsewhere; "
+    f"reproduces at Spearman {r.reproducibility_spearman:.3f}"
+    for r in summary.itertuples()
+]
+display(Markdown("**Reading.**\\n\\n" + "\\n".join(lines)))""",
+        ),
+    ],
     "08_report.ipynb": [
         (
             "md",
@@ -645,6 +706,28 @@ reading = (
     "burst-matched random timing (CI below 0): " + ", ".join(f"{m} {n}" for m, n in beat.items()) + "."
 )
 display(Markdown(reading))""",
+        ),
+        (
+            "md",
+            """## Does t(x) pick the states where attacking makes the victim fall?
+
+The burst diagnostic of each task of `burst_diagnostic.tasks` (`data/<task>/burst_diagnostic/`):
+t(x)'s ROC AUC for "a k-step burst here makes the victim fall within H steps, and no burst does
+not", with the continuation as the TFA, and whether that target reproduces.
+Artefact: `results/burst_diagnostic.md`.""",
+        ),
+        (
+            "code",
+            """from ssmdp.burst_diagnostic import FOLDER
+from ssmdp.io import atomic_save
+from ssmdp.report import burst_diagnostic_table
+
+diagnostic = {
+    t: pd.read_csv(Path("data") / t / FOLDER / "summary.csv") for t in params.burst_diagnostic.tasks
+}
+diagnostic_md = burst_diagnostic_table(diagnostic)
+atomic_save(Path(results_dir) / "burst_diagnostic.md", lambda p: p.write_text(diagnostic_md))
+display(Markdown(diagnostic_md))""",
         ),
     ],
 }
