@@ -93,7 +93,7 @@ def test_up_to_date_then_a_tentative_change_reruns_only_downstream(pipeline):
     # (`dvc repro --dry` cannot tell: it lists only stages whose deps have changed already.)
     assert rerun(lambda p: p["report"].update(dpi=p["report"]["dpi"] + 1)) == {"report"}
     ran = rerun(lambda p: p["tentative"].update(episodes=p["tentative"]["episodes"] + 1))
-    assert ran == {f"tentative@{TASK}", f"evaluate@{TASK}", "report"}
+    assert ran == {f"tentative@{TASK}", f"evaluate@{TASK}", f"burst_diagnostic@{TASK}", "report"}
 
 
 @pytest.mark.slow
