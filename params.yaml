@@ -254,7 +254,7 @@ gate:
 # gates (cloned from the TFA at that beta, then PPO with the attack cost adapted by dual ascent), and
 # for each run i.i.d. and burst-matched random timing at its rate.
 rates:
-  tasks: [Hopper-v5, Walker2d-v5]
+  tasks: [Hopper-v5, Walker2d-v5, Ant-v5]
   targets: [0.05, 0.1, 0.2, 0.4, 0.7]
   tolerance: {absolute: 0.02, relative: 0.2}  # a rate meets its target within either
   search:
