@@ -254,7 +254,7 @@ gate:
 # gates (cloned from the TFA at that beta, then PPO with the attack cost adapted by dual ascent), and
 # for each run i.i.d. and burst-matched random timing at its rate.
 rates:
-  tasks: [Hopper-v5, Walker2d-v5, Ant-v5]
+  tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5]
   targets: [0.05, 0.1, 0.2, 0.4, 0.7]
   tolerance: {absolute: 0.02, relative: 0.2}  # a rate meets its target within either
   search:
@@ -269,6 +269,7 @@ rates:
     train_seeds: [1, 2, 3, 4, 5]
     timesteps:
       Hopper-v5: 300000
+      HalfCheetah-v5: 300000
       Walker2d-v5: 300000
       Ant-v5: 300000
     dual_learning_rate: 1.0 # reward units per unit of (rollout rate - target)
@@ -282,7 +283,7 @@ rates:
 # "the burst branch falls within H steps and the other does not", recomputed with the solver's warm
 # start zeroed to check that it reproduces.
 burst_diagnostic:
-  tasks: [Hopper-v5, Walker2d-v5, Ant-v5]
+  tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5]
   episodes: 10              # seeds.sarsa_diagnostic episodes: half under the TFA, half clean
   states: 200
   bursts: [5, 20]           # steps k of the burst
