@@ -3,8 +3,9 @@
     python tools/results_tables.py
 
 The victim and adversary tables come from ``data/<task>/{victim,adversary}/metrics.json``, the
-released-victims table from ``results/paper_victims.csv`` beside the paper's Table 1
-(``references/paper_table1.csv``). Table 1 itself is the report stage's ``results/table1.md``.
+rate gates' dual ascent from ``data/<task>/rates/gates/*/costs.csv``, the released-victims table
+from ``results/paper_victims.csv`` beside the paper's Table 1 (``references/paper_table1.csv``).
+Table 1 itself is the report stage's ``results/table1.md``.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import pandas as pd
 
 from ssmdp.config import load_params
 from ssmdp.layout import DATA, TaskDirs
+from ssmdp.rates import GATES_DIR
+from ssmdp.rates_report import RATES_DIR
 from ssmdp.report import ROWS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -55,12 +58,31 @@ def main() -> None:
                 f"{_cell(m['optimal_attack'])} | {m['timesteps']:,} | {m['wall_seconds'] / 60:.1f} |"
             )
 
+    params = load_params(ROOT / "params.yaml")
+    print()
+    dual_ascent_table(params.rates.tasks, params.rates.targets, params.rates.gate.train_seeds)
+
     released = ROOT / "results" / "paper_victims.csv"
     if released.is_file():
         print()
         paper_victims_table(
             pd.read_csv(released), pd.read_csv(ROOT / "references" / "paper_table1.csv", comment="#")
         )
+
+
+def dual_ascent_table(tasks: list[str], targets: list[float], seeds: list[int], last: int = 20) -> None:
+    """Per task and target rate, over the rate gates' seeds: the attack rate of their last ``last``
+    training rollouts and the attack cost λ the dual ascent ended at (``costs.csv``)."""
+    print(f"| task | target | rollout rate, last {last} rollouts (seeds' range) | final λ (seeds' range) |")
+    print("|---|---|---|---|")
+    for task in tasks:
+        gates = TaskDirs.of(task, ROOT / DATA).root / RATES_DIR / GATES_DIR
+        for rho in targets:
+            costs = [pd.read_csv(gates / f"rate={rho:g}-seed={s}" / "costs.csv") for s in seeds]
+            rates = [c["rollout_attack_rate"].tail(last).mean() for c in costs]
+            final = [c["attack_cost"].iloc[-1] for c in costs]
+            rate_span, cost_span = f"{min(rates):.3f}–{max(rates):.3f}", f"{min(final):.2f}–{max(final):.2f}"
+            print(f"| {task} | {rho:g} | {rate_span} | {cost_span} |")
 
 
 def paper_victims_table(ours: pd.DataFrame, paper: pd.DataFrame) -> None:
