@@ -82,6 +82,11 @@ def md_header(r: dict) -> str:
     )
 
 
+def section(title: str, prose: str, body: str) -> str:
+    """A results.md section: its heading, a paragraph saying how it was measured, then its table."""
+    return "\n".join([title, "", prose, "", body])
+
+
 def md_eval(r: dict) -> str:
     raw, ev = r["raw_env_steps_per_s"], r["eval_vs_raw"]
     rows = []
@@ -99,17 +104,15 @@ def md_eval(r: dict) -> str:
         ])  # fmt: skip
     header = ["task", "mj_step (as env steps)", "raw vector env", "clean loop", "attacked loop",
               "attacked mean length", "slot use", "make envs s"]  # fmt: skip
-    return "\n".join([
+    return section(
         f"## The evaluation loop against raw stepping ({r['sizes']['episodes']} episodes, one slot each)",
-        "",
         "Env steps/s counted as the sum of episode lengths; in brackets, over the raw vector env (random "
         "actions). `mj_step`: MuJoCo alone, divided by the frame skip. Slot use: Σ lengths / (slots × "
         "longest episode), the share of the batched policy inference that counts (a slot whose episode "
         "ended is not stepped, but the policies still see the whole batch until the longest ends). The "
         "rollout's timing includes making and closing its envs (last column).",
-        "",
         table(header, rows),
-    ])  # fmt: skip
+    )
 
 
 def md_2core(r: dict) -> str:
@@ -126,17 +129,15 @@ def md_2core(r: dict) -> str:
               "lengths = 1 process", "returns within 1e-6 of 1 process", "max abs return diff",
               "mean return 1 / 2 processes"]  # fmt: skip
     cold = two["cold_s"]
-    return "\n".join([
+    return section(
         "## One evaluation on 2 cores (attacked; 2 forked processes, half of the seeds each)",
-        "",
         "Workers started and artefacts loaded before the timing; with the pool started inside it, "
         f"{cold['task']} took {cold['wall_2_processes_incl_start_s']:.1f} s. The 2-process returns are "
         "compared with the same two halves run in 1 process (the same batch layout: identical if the "
         "split is right) and with the one-process run (another layout: equal only up to float summation "
         "order, which MuJoCo amplifies over an episode; see ssmdp.rollout).",
-        "",
         table(header, rows),
-    ])  # fmt: skip
+    )
 
 
 def md_train(r: dict) -> str:
