@@ -40,6 +40,7 @@ seeds:
   sarsa_diagnostic: 1000000 # episodes on which the timing signal of Q' is measured
   sarsa_branches: 1100000   # episodes read by experiments/sarsa_paired_branches; kept so no purpose reuses them
   clone: 1200000            # episodes of the TFA attacking that rate gates are cloned on
+  holdout: 1300000          # the hold-out: read once, by the confirm stage alone
 
 # Parallel episodes in every evaluation rollout (one batched forward pass per step).
 rollout_envs: 16

@@ -113,6 +113,9 @@ class Seeds(_Strict):
     clone: NonNegativeInt = Field(
         description="episodes of the TFA attacking that a rate gate is behaviour-cloned on"
     )
+    holdout: NonNegativeInt = Field(
+        description="the hold-out episodes: read once, by the confirm stage alone, on the final methods"
+    )
 
     @model_validator(mode="after")
     def _apart(self) -> Seeds:
