@@ -5,12 +5,16 @@
 #                  minutes; a second demo at once refuses the copy the first holds: give it another DEST
 #   make metrics — every stage's metrics, one narrow table per stage kind
 #   make bench   — what the pipeline costs (benchmarks/results.json, .md); ~25 min on an idle machine
+#   make equivalent BASE=<rev> — the tiny pipeline at BASE and at the work tree, every out compared;
+#                  prints `equivalent` (exit 0) or the first out that differs (exit 1); the report goes
+#                  to records/equivalence/ (docs/design.md, "Changing the code")
 PYTHON ?= python3
 VENV := .venv
 DEST ?= /tmp/ssmdp-demo
+BASE ?= HEAD
 export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
-.PHONY: repro test lint demo bench metrics clean-venv
+.PHONY: repro test lint demo bench metrics equivalent clean-venv
 
 $(VENV)/.installed: environment.lock pyproject.toml
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "ssmdp needs Python >= 3.11"'
@@ -19,9 +23,8 @@ $(VENV)/.installed: environment.lock pyproject.toml
 	$(VENV)/bin/pip install --quiet --no-deps -e .
 	touch $@
 
-# The params first: dvc repro would not read them when nothing has to rerun.
+# dvc.yaml's first stage, check_params, refuses an invalid params.yaml before any stage runs.
 repro: $(VENV)/.installed
-	python -m ssmdp.stage --check-params params.yaml
 	dvc repro
 
 test: $(VENV)/.installed
@@ -35,6 +38,9 @@ metrics: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	python benchmarks/bench.py
+
+equivalent: $(VENV)/.installed
+	python -m ssmdp.equivalence --base $(BASE) --record-dir records/equivalence
 
 lint: $(VENV)/.installed
 	ruff check . && ruff format --check .

@@ -16,6 +16,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -36,23 +37,29 @@ class DestinationInUse(RuntimeError):
     """Another live process (a demo, the end-to-end test, the paper-victims run) holds the copy."""
 
 
-def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
-    """``raw`` (params.yaml as loaded) cut down to one task and a budget of seconds per stage."""
+def tiny_params(raw: dict[str, Any], tasks: str | Sequence[str] = "Hopper-v5") -> dict[str, Any]:
+    """``raw`` (params.yaml as loaded) cut down to ``tasks`` (one or several) and a budget of seconds
+    per stage and task."""
     raw = yaml.safe_load(yaml.safe_dump(raw))  # a deep copy
+    tasks = [tasks] if isinstance(tasks, str) else list(tasks)
     tiny_ppo = {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
-    raw["tasks"] = [task]
-    raw["frame_attack_tasks"] = [task]
-    raw["epsilon"] = {task: raw["epsilon"][task]}
-    raw["source"] = {task: raw["source"][task]}
+
+    def only(mapping: dict[str, Any]) -> dict[str, Any]:
+        return {t: mapping[t] for t in tasks}
+
+    raw["tasks"] = list(tasks)
+    raw["frame_attack_tasks"] = list(tasks)
+    raw["epsilon"] = only(raw["epsilon"])
+    raw["source"] = only(raw["source"])
     raw["rollout_envs"] = 2
     for stage in ("victim", "adversary", "gate"):
         if stage in raw:
             raw[stage]["ppo"].update(tiny_ppo)
-            raw[stage].update(eval_every=128, selection_episodes=2, timesteps={task: 256})
+            raw[stage].update(eval_every=128, selection_episodes=2, timesteps={t: 256 for t in tasks})
     for stage in ("victim", "adversary"):
         raw[stage]["final_episodes"] = 2
-    raw["adversary"]["scan"] = {task: raw["adversary"]["scan"][task][:2]}
-    raw["adversary"]["warm_start"] = {task: raw["adversary"]["warm_start"][task]}
+    raw["adversary"]["scan"] = {t: raw["adversary"]["scan"][t][:2] for t in tasks}
+    raw["adversary"]["warm_start"] = only(raw["adversary"]["warm_start"])
     raw["adversary"]["distill"].update(pgd_steps=2, rounds=2, episodes=2, iterations=20, batch_size=32)
     if "sarsa" in raw:
         raw["sarsa"].update(
@@ -71,26 +78,30 @@ def tiny_params(raw: dict[str, Any], task: str = "Hopper-v5") -> dict[str, Any]:
         raw["tentative"].update(quantiles=[0.25, 0.5, 0.75], episodes=2)
     if "gate" in raw:
         raw["gate"]["frontier"] = {
-            "tasks": [task],
-            "attack_costs": {task: [0.5]},
+            "tasks": list(tasks),
+            "attack_costs": {t: [0.5] for t in tasks},
             "train_seeds": [1],
-            "timesteps": {task: 256},
+            "timesteps": {t: 256 for t in tasks},
             "selection_episodes": 2,
             "start": raw["gate"]["frontier"]["start"],
         }
     if "rates" in raw:
         raw["rates"].update(
-            tasks=[task],
+            tasks=list(tasks),
             targets=[0.1, 0.5],
             search={"episodes": 2, "iterations": 2},
             clone={"episodes": 1, "iterations": 20, "learning_rate": 1e-3, "batch_size": 64},
             burst_episodes=1,
         )
         raw["rates"]["gate"].update(
-            train_seeds=[1, 2], timesteps={task: 256}, eval_every=128, selection_episodes=2
+            train_seeds=[1, 2], timesteps={t: 256 for t in tasks}, eval_every=128, selection_episodes=2
         )
     if "burst_diagnostic" in raw:
-        raw["burst_diagnostic"].update(tasks=[task], episodes=2, states=3, bursts=[1, 2], horizons=[3, 5])
+        raw["burst_diagnostic"].update(
+            tasks=list(tasks), episodes=2, states=3, bursts=[1, 2], horizons=[3, 5]
+        )
+    if "sarsa_fits" in raw:
+        raw["sarsa_fits"].update(tasks=list(tasks), fits=[1])
     if "evaluate" in raw:
         raw["evaluate"].update(episodes=3, random_rates=[0.5], bootstrap_reps=50)
     return raw
@@ -143,9 +154,11 @@ def scratch_copy(dest: str | Path, repo: str | Path = REPO, keep_artefacts: bool
         shutil.rmtree(dest)
     dest.mkdir(parents=True, exist_ok=True)
     (dest / SCRATCH_MARKER).write_text("a scratch copy of ssmdp; ssmdp.demo may replace this directory\n")
+    # Tracked files as they are in the work tree, and new files not yet added (but not ignored ones).
     files = subprocess.run(
-        ["git", "ls-files", "-z"], cwd=repo, check=True, capture_output=True, text=True
-    ).stdout.split("\0")
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=repo, check=True, capture_output=True, text=True,
+    ).stdout.split("\0")  # fmt: skip
     for name in filter(None, files):
         if name.split("/")[0] in ARTEFACTS or not (repo / name).is_file():
             continue
