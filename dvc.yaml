@@ -2,17 +2,30 @@
 # params.yaml first, and puts the stage's outs back as they were if the notebook fails or the run is
 # interrupted; outs are `persist: true`, so DVC itself never deletes them before a run. A stage's deps
 # are exactly the files it reads and the ssmdp modules its notebook imports (tests/test_stage_deps.py),
-# its params exactly the keys it uses. ssmdp/config.py is no dep: it is the schema of params.yaml,
-# holding no value and no behaviour, so every value a stage uses is a key listed under its params:.
+# its params exactly the keys it uses, plus data/params.valid, the out of check_params, so that no stage
+# runs on an invalid params.yaml. ssmdp/config.py is no other stage's dep: it is the schema of
+# params.yaml, holding no value and no behaviour, so every value a stage uses is a key under its params:.
 # Executed notebooks (executed/) are outs, the readable record, and never deps. All outs are
 # committed to git (cache: false).
 stages:
+  check_params:
+    # Every stage depends on its out, so a plain `dvc repro` refuses an invalid params.yaml before
+    # any stage runs. It reruns at every change of params.yaml, in seconds, and writes the same bytes.
+    cmd: python -m ssmdp.stage --check-params params.yaml --mark data/params.valid
+    deps:
+      - params.yaml
+      - ssmdp/config.py
+    outs:
+      - data/params.valid:
+          cache: false
+          persist: true
   victim:
     foreach: ${tasks}
     do:
       cmd: python -m ssmdp.stage victim@${item} notebooks/01_victim.ipynb executed/${item}/01_victim.ipynb -p task ${item}
       deps:
         - notebooks/01_victim.ipynb
+        - data/params.valid
         - references/atla_release.sha256
         - ssmdp/artefacts.py
         - ssmdp/atla.py
@@ -78,6 +91,7 @@ stages:
       cmd: python -m ssmdp.stage adversary@${item} notebooks/02_adversary.ipynb executed/${item}/02_adversary.ipynb -p task ${item}
       deps:
         - notebooks/02_adversary.ipynb
+        - data/params.valid
         - references/atla_release.sha256
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
@@ -149,6 +163,7 @@ stages:
       cmd: python -m ssmdp.stage sarsa@${item} notebooks/03_robust_sarsa.ipynb executed/${item}/03_robust_sarsa.ipynb -p task ${item}
       deps:
         - notebooks/03_robust_sarsa.ipynb
+        - data/params.valid
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json
@@ -204,6 +219,7 @@ stages:
       cmd: python -m ssmdp.stage tentative@${item} notebooks/04_tentative.ipynb executed/${item}/04_tentative.ipynb -p task ${item}
       deps:
         - notebooks/04_tentative.ipynb
+        - data/params.valid
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json
@@ -255,6 +271,7 @@ stages:
       cmd: python -m ssmdp.stage gate@${item} notebooks/05_gate.ipynb executed/${item}/05_gate.ipynb -p task ${item}
       deps:
         - notebooks/05_gate.ipynb
+        - data/params.valid
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json
@@ -319,6 +336,7 @@ stages:
       cmd: python -m ssmdp.stage frontier@${item} notebooks/07_frontier.ipynb executed/${item}/07_frontier.ipynb -p task ${item}
       deps:
         - notebooks/07_frontier.ipynb
+        - data/params.valid
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json
@@ -395,6 +413,7 @@ stages:
       cmd: python -m ssmdp.stage evaluate@${item} notebooks/06_evaluate.ipynb executed/${item}/06_evaluate.ipynb -p task ${item}
       deps:
         - notebooks/06_evaluate.ipynb
+        - data/params.valid
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json
@@ -460,6 +479,7 @@ stages:
         -p task ${item} -p data_dir data/${item} -p out_dir data/${item}/rates
       deps:
         - notebooks/09_rates.ipynb
+        - data/params.valid
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json
@@ -548,6 +568,7 @@ stages:
         -p out_dir data/${item}/burst_diagnostic
       deps:
         - notebooks/10_burst_diagnostic.ipynb
+        - data/params.valid
         - data/${item}/victim/model.zip
         - data/${item}/victim/normalizer.npz
         - data/${item}/victim/manifest.json
@@ -590,13 +611,102 @@ stages:
             cache: false
             persist: true
 
+  sarsa_fits:
+    foreach: ${sarsa_fits.tasks}
+    do:
+      cmd: >-
+        python -m ssmdp.stage sarsa_fits@${item} notebooks/11_sarsa_fits.ipynb
+        executed/${item}/11_sarsa_fits.ipynb -p task ${item} -p data_dir data/${item}
+        -p out_dir data/${item}/sarsa_fits
+      deps:
+        - notebooks/11_sarsa_fits.ipynb
+        - data/params.valid
+        - data/${item}/victim/model.zip
+        - data/${item}/victim/normalizer.npz
+        - data/${item}/victim/manifest.json
+        - data/${item}/adversary/model.zip
+        - data/${item}/adversary/manifest.json
+        - data/${item}/sarsa/q.pt
+        - data/${item}/sarsa/manifest.json
+        - data/${item}/tentative/beta.json
+        - data/${item}/rates/episodes.csv
+        - ssmdp/artefacts.py
+        - ssmdp/attacks.py
+        - ssmdp/behaviour.py
+        - ssmdp/burst_diagnostic.py
+        - ssmdp/checkpoint.py
+        - ssmdp/envs.py
+        - ssmdp/gates.py
+        - ssmdp/hierarchical.py
+        - ssmdp/ibp.py
+        - ssmdp/io.py
+        - ssmdp/layout.py
+        - ssmdp/mdp.py
+        - ssmdp/ppo.py
+        - ssmdp/q_quality.py
+        - ssmdp/rate_gate.py
+        - ssmdp/rates.py
+        - ssmdp/ray_tasks.py
+        - ssmdp/rollout.py
+        - ssmdp/sarsa.py
+        - ssmdp/sarsa_fits.py
+        - ssmdp/sarsa_training.py
+        - ssmdp/seeds.py
+        - ssmdp/ss_mdp.py
+        - ssmdp/timing_baselines.py
+        - ssmdp/timing_signal.py
+        - ssmdp/victim.py
+      params:
+        - epsilon.${item}
+        - seeds.train
+        - seeds.sarsa
+        - seeds.sarsa_diagnostic
+        - seeds.search
+        - seeds.gate_selection
+        - seeds.evaluation
+        - seeds.timing_control
+        - rollout_envs
+        - torch_threads
+        - sarsa
+        - sarsa_fits.fits
+        - rates.targets
+        - rates.tolerance
+        - rates.search
+        - rates.burst_episodes
+        - burst_diagnostic.episodes
+        - burst_diagnostic.states
+        - burst_diagnostic.bursts
+        - burst_diagnostic.horizons
+        - evaluate.episodes
+      outs:
+        - data/${item}/sarsa_fits/thresholds.json:
+            cache: false
+            persist: true
+        - data/${item}/sarsa_fits/episodes.csv:
+            cache: false
+            persist: true
+        - data/${item}/sarsa_fits/diagnostic.csv:
+            cache: false
+            persist: true
+        - data/${item}/sarsa_fits/metrics.json:
+            cache: false
+            persist: true
+        - data/${item}/sarsa_fits/fits:
+            cache: false
+            persist: true
+        - executed/${item}/11_sarsa_fits.ipynb:
+            cache: false
+            persist: true
+
   report:
     cmd: python -m ssmdp.stage report notebooks/08_report.ipynb executed/08_report.ipynb
     deps:
       - notebooks/08_report.ipynb
+      - data/params.valid
       - references/paper_table1.csv
       - ssmdp/artefacts.py
       - ssmdp/attacks.py
+      - ssmdp/behaviour.py
       - ssmdp/burst_diagnostic.py
       - ssmdp/checkpoint.py
       - ssmdp/envs.py
@@ -607,18 +717,23 @@ stages:
       - ssmdp/layout.py
       - ssmdp/mdp.py
       - ssmdp/ppo.py
+      - ssmdp/q_quality.py
       - ssmdp/rate_gate.py
       - ssmdp/rates.py
       - ssmdp/rates_report.py
+      - ssmdp/ray_tasks.py
       - ssmdp/report.py
       - ssmdp/rollout.py
       - ssmdp/sarsa.py
+      - ssmdp/sarsa_fits.py
+      - ssmdp/sarsa_training.py
       - ssmdp/seeds.py
       - ssmdp/ss_mdp.py
       - ssmdp/timing_baselines.py
+      - ssmdp/timing_signal.py
       - ssmdp/victim.py
       # The report reads every task's data/<task>/evaluate/, data/<task>/frontier/episodes.csv,
-      # data/<task>/rates/ and data/<task>/burst_diagnostic/summary.csv.
+      # data/<task>/rates/, data/<task>/burst_diagnostic/summary.csv and data/<task>/sarsa_fits/.
       # DVC cannot list per-task files of a task list, so the dep is data/ as a whole; executed
       # notebooks live in executed/, outside it, and every file under data/<task>/ is upstream of
       # those, so the report reruns exactly when one of its inputs can have changed.
@@ -628,6 +743,7 @@ stages:
       - gate.frontier.tasks
       - rates.tasks
       - burst_diagnostic.tasks
+      - sarsa_fits.tasks
       - epsilon
       - seeds.timing_control
       - evaluate.bootstrap_reps

@@ -290,6 +290,13 @@ burst_diagnostic:
   bursts: [5, 20]           # steps k of the burst
   horizons: [50, 200]       # steps H after the state
 
+# More Robust-Sarsa fits beside the sarsa stage's (fit 0): the same settings and behaviour episodes,
+# fit k seeded by seeds.train + k; each fit's TFA at every rates target with both controls, and its
+# t(x) on the burst diagnostic's states.
+sarsa_fits:
+  tasks: [Hopper-v5, Walker2d-v5]
+  fits: [1, 2]
+
 # The final evaluation: every method on the same seeds.evaluation episodes.
 evaluate:
   episodes: 50

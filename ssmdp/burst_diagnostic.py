@@ -28,6 +28,8 @@ from ssmdp.victim import Victim
 
 #: The stage's folder under ``data/<task>/`` (``dvc.yaml`` passes it to the stage).
 FOLDER = "burst_diagnostic"
+#: Fewest target states a (burst, horizon) cell needs before its AUC is reported.
+MIN_POSITIVES = 20
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,8 @@ class SimState:
     qvel: np.ndarray
     warm_start: np.ndarray
     t: float
+    x: np.ndarray  # (obs_dim,) the normalized observation, and δ(x) there: for scoring it with another Q′
+    delta: np.ndarray
 
 
 def visited_states(
@@ -55,7 +59,11 @@ def visited_states(
                 x = victim.normalize(obs[None])
                 delta = adversary.perturb(x)
                 t = float(gate.tentative(x, delta)[0])
-                found.append(SimState(data.qpos.copy(), data.qvel.copy(), data.qacc_warmstart.copy(), t))
+                found.append(
+                    SimState(
+                        data.qpos.copy(), data.qvel.copy(), data.qacc_warmstart.copy(), t, x[0], delta[0]
+                    )
+                )
                 g = float(t > gate.beta) if attacked else 0.0
                 obs, _, terminated, truncated, _ = env.step(victim.act(x + g * delta)[0])
                 done = terminated or truncated
@@ -147,6 +155,18 @@ def measure(
     return pd.DataFrame(summary), per_state
 
 
+def diagnostic_states(
+    victim: Victim, adversary: Adversary, gate: Tentative, task: str, seeds: Sequence[int], states: int
+) -> list[SimState]:
+    """``states`` states drawn uniformly from the ``seeds`` episodes, the first half run under the TFA
+    ``gate``, the rest clean."""
+    half = len(seeds) // 2
+    found = visited_states(victim, adversary, gate, task, seeds[:half], attacked=True)
+    found += visited_states(victim, adversary, gate, task, seeds[half:], attacked=False)
+    rng = np.random.default_rng(seeds[0])
+    return [found[i] for i in sorted(rng.choice(len(found), size=min(states, len(found)), replace=False))]
+
+
 def burst_diagnostic_task(task: str, params, data_dir, out_dir) -> pd.DataFrame:
     """The ``burst_diagnostic`` stage: states of ``episodes`` `seeds.sarsa_diagnostic` episodes (the
     first half under the TFA at β*, the rest clean), ``states`` of them drawn uniformly, measured;
@@ -170,12 +190,9 @@ def burst_diagnostic_task(task: str, params, data_dir, out_dir) -> pd.DataFrame:
     adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
     beta = float(read_json(dirs.tentative / BETA_FILE)["beta"])
     gate = Tentative(partial(q_values, load_q(dirs.sarsa / Q_FILE, victim=victim)), victim, beta)
-    seeds = episode_seeds(params.seeds.sarsa_diagnostic, s.episodes)
-    half = len(seeds) // 2
-    found = visited_states(victim, adversary, gate, task, seeds[:half], attacked=True)
-    found += visited_states(victim, adversary, gate, task, seeds[half:], attacked=False)
-    rng = np.random.default_rng(seeds[0])
-    chosen = [found[i] for i in sorted(rng.choice(len(found), size=min(s.states, len(found)), replace=False))]
+    chosen = diagnostic_states(
+        victim, adversary, gate, task, episode_seeds(params.seeds.sarsa_diagnostic, s.episodes), s.states
+    )
     summary, per_state = measure(victim, adversary, gate, task, chosen, s.bursts, s.horizons)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_save(out_dir / "summary.csv", lambda p: summary.to_csv(p, index=False))

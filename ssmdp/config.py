@@ -470,6 +470,15 @@ class BurstDiagnosticSettings(_Strict):
     )
 
 
+class SarsaFitsSettings(_Strict):
+    """More Q′ fits beside the sarsa stage's (fit 0), each with its TFA at every rates target."""
+
+    tasks: TaskList = Field(description="the tasks the stage runs for: a subset of rates.tasks")
+    fits: Annotated[list[PositiveInt], Field(min_length=1), AfterValidator(_distinct)] = Field(
+        description="the fits k beside fit 0; fit k's seed is seeds.train + k"
+    )
+
+
 class EvaluateSettings(_Strict):
     """The final evaluation of every method."""
 
@@ -509,6 +518,7 @@ class Params(_Strict):
     gate: GateSettings
     rates: RateSettings
     burst_diagnostic: BurstDiagnosticSettings
+    sarsa_fits: SarsaFitsSettings
     evaluate: EvaluateSettings
     report: ReportSettings
 
@@ -534,6 +544,11 @@ class Params(_Strict):
                 for i, t in enumerate(tasks)
                 if t not in self.frame_attack_tasks
             ]
+        problems += [
+            (("sarsa_fits", "tasks", i), f"{t} is not in rates.tasks and burst_diagnostic.tasks", t)
+            for i, t in enumerate(self.sarsa_fits.tasks)
+            if t not in self.rates.tasks or t not in self.burst_diagnostic.tasks
+        ]
         per_task = {
             ("epsilon",): self.epsilon,
             ("source",): self.source,

@@ -174,6 +174,66 @@ def paired_difference(
     )
 
 
+def crossed_difference(
+    method: np.ndarray, rival: np.ndarray, reps: int, seed: int, level: float = 0.95
+) -> PairedEstimate:
+    """``method − rival`` where both vary by training: ``method`` ``(S, E)`` (e.g. gate seeds) and
+    ``rival`` ``(F, E)`` (e.g. Q′ fits) on the same ``E`` episodes, neither seed paired with another.
+
+    Each resample draws ``S`` method rows and ``F`` rival rows with replacement, independently, and one
+    set of ``E`` episodes shared by both sides (the pairing by episode); its statistic is the mean of
+    the method's drawn cells minus the rival's. The t interval is Welch's over the per-row means (with
+    one rival row, the one-sample interval over the method's per-seed differences). ``per_seed`` holds
+    each method row's mean minus the rival's mean; ``p_more_damage`` is over every (method row, rival
+    row, episode) cell, with its CI from the same resamples.
+    """
+    _check(reps, level)
+    m, r = _matrix(method, "method"), _matrix(rival, "rival")
+    if m.shape[1] != r.shape[1]:
+        raise ValueError(f"method {m.shape} and rival {r.shape} need the same episodes")
+    (n_m, n_e), n_r = m.shape, r.shape[0]
+    rng = np.random.default_rng(seed)
+    more = np.where(m[:, None, :] < r[None], 1.0, np.where(m[:, None, :] == r[None], 0.5, 0.0))
+    diffs, shares = np.empty(reps), np.empty(reps)
+    chunk = max(1, _CELLS_PER_CHUNK // (n_m * n_r * n_e))
+    for start in range(0, reps, chunk):
+        k = min(chunk, reps - start)
+        mi, ri = rng.integers(0, n_m, size=(k, n_m)), rng.integers(0, n_r, size=(k, n_r))
+        ei = rng.integers(0, n_e, size=(k, n_e))
+        drawn_m = m[mi[:, :, None], ei[:, None, :]].mean(axis=(1, 2))
+        drawn_r = r[ri[:, :, None], ei[:, None, :]].mean(axis=(1, 2))
+        diffs[start : start + k] = drawn_m - drawn_r
+        shares[start : start + k] = more[
+            mi[:, :, None, None], ri[:, None, :, None], ei[:, None, None, :]
+        ].mean(axis=(1, 2, 3))
+    per_m, per_r = m.mean(axis=1), r.mean(axis=1)
+    mean = float(per_m.mean() - per_r.mean())
+    if n_m > 1:
+        var_m, var_r = per_m.var(ddof=1) / n_m, (per_r.var(ddof=1) / n_r if n_r > 1 else 0.0)
+        se = np.sqrt(var_m + var_r)
+        terms = var_m**2 / (n_m - 1) + (var_r**2 / (n_r - 1) if n_r > 1 else 0.0)
+        dof = (var_m + var_r) ** 2 / terms if terms > 0 else float(n_m - 1)
+        half = float(sps.t.ppf((1.0 + level) / 2.0, dof) * se)
+        t_low, t_high = mean - half, mean + half
+    else:
+        t_low = t_high = float("nan")
+    ci_low, ci_high = _percentile(diffs, level)
+    p_low, p_high = _percentile(shares, level)
+    return PairedEstimate(
+        mean=mean,
+        ci_low=ci_low,
+        ci_high=ci_high,
+        seeds=n_m,
+        episodes=n_e,
+        per_seed=[float(x) for x in per_m - per_r.mean()],
+        t_low=t_low,
+        t_high=t_high,
+        p_more_damage=float(more.mean()),
+        p_ci_low=p_low,
+        p_ci_high=p_high,
+    )
+
+
 def excludes_zero(est: SeedLevelEstimate) -> Literal["below", "above", "includes"]:
     """Where the bootstrap CI of ``est`` lies relative to 0: wholly ``"below"`` (for a difference of
     returns, the method helps the attacker), wholly ``"above"``, or ``"includes"`` 0."""

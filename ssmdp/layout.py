@@ -15,7 +15,18 @@ from pathlib import Path
 DATA = Path("data")
 
 #: The per-task stages, each writing ``data/<task>/<stage>/``, in pipeline order.
-STAGES = ("victim", "adversary", "sarsa", "tentative", "gate", "frontier", "evaluate")
+STAGES = (
+    "victim",
+    "adversary",
+    "sarsa",
+    "tentative",
+    "gate",
+    "frontier",
+    "evaluate",
+    "rates",
+    "burst_diagnostic",
+    "sarsa_fits",
+)
 
 #: Files a later stage reads from an earlier one (the artefact files themselves — ``model.zip``,
 #: ``normalizer.npz``, ``q.pt``, ``manifest.json`` — are :mod:`ssmdp.artefacts`'s).
@@ -70,3 +81,19 @@ class TaskDirs:
     @property
     def evaluate(self) -> Path:
         return self.root / "evaluate"
+
+    @property
+    def rates(self) -> Path:
+        return self.root / "rates"
+
+    @property
+    def burst_diagnostic(self) -> Path:
+        return self.root / "burst_diagnostic"
+
+    @property
+    def sarsa_fits(self) -> Path:
+        return self.root / "sarsa_fits"
+
+    def sarsa_fit(self, fit: int) -> Path:
+        """Q′ fit ``fit``: the ``sarsa`` stage's folder for fit 0, the ``sarsa_fits`` stage's others."""
+        return self.sarsa if fit == 0 else self.sarsa_fits / "fits" / f"fit={fit}"

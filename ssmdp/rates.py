@@ -35,7 +35,13 @@ from ssmdp.artefacts import Q_FILE, read_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import Params
 from ssmdp.gates import Never, RandomGate, Tentative
-from ssmdp.hierarchical import PairedEstimate, excludes_zero, hierarchical_interval, paired_difference
+from ssmdp.hierarchical import (
+    PairedEstimate,
+    crossed_difference,
+    excludes_zero,
+    hierarchical_interval,
+    paired_difference,
+)
 from ssmdp.io import atomic_save, write_json
 from ssmdp.layout import TaskDirs
 from ssmdp.rate_gate import (
@@ -75,13 +81,17 @@ class Loaded(TypedDict):
     q_sha256: str
 
 
-def load_attack(task: str, params: Params, data_dir: str | Path) -> Loaded:
-    """π, h and the TFA's Q′ (as a :class:`Tentative` probe) from ``data_dir``'s stage folders."""
+def load_attack(
+    task: str, params: Params, data_dir: str | Path, sarsa_dir: str | Path | None = None
+) -> Loaded:
+    """π, h and the TFA's Q′ (as a :class:`Tentative` probe) from ``data_dir``'s stage folders; Q′
+    from ``sarsa_dir`` instead of ``data_dir``'s ``sarsa/`` where given (another fit)."""
     dirs = TaskDirs(Path(data_dir))
     victim = Victim.load(dirs.victim, task)
     adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
-    qnet = load_q(dirs.sarsa / Q_FILE, victim=victim)
-    q_sha256 = read_manifest(dirs.sarsa, "sarsa", task)["files"][Q_FILE]
+    q_dir = Path(sarsa_dir) if sarsa_dir is not None else dirs.sarsa
+    qnet = load_q(q_dir / Q_FILE, victim=victim)
+    q_sha256 = read_manifest(q_dir, "sarsa", task)["files"][Q_FILE]
     return Loaded(
         victim=victim,
         adversary=adversary,
@@ -131,13 +141,20 @@ class Threshold(TypedDict):
 
 
 def search_threshold(
-    method: str, target: float, task: str, params: Params, data_dir: str
+    method: str,
+    target: float,
+    task: str,
+    params: Params,
+    data_dir: str,
+    sarsa_dir: str | None = None,
+    clone: bool = True,
 ) -> tuple[Threshold, dict | None]:
     """β of ``method`` for ``target``, bisected in the quantiles of its clean score on
-    ``seeds.search`` episodes; for the TFA also the clone data at that β (else ``None``)."""
+    ``seeds.search`` episodes; for the TFA (with Q′ from ``sarsa_dir`` if given) also, with
+    ``clone``, the clone data at that β (else ``None``)."""
     torch.set_num_threads(params.torch_threads)
     s, tol = params.rates.search, params.rates.tolerance
-    loaded = load_attack(task, params, data_dir)
+    loaded = load_attack(task, params, data_dir, sarsa_dir)
     victim, adversary = loaded["victim"], loaded["adversary"]
     seeds = episode_seeds(params.seeds.search, s.episodes)
     score = score_function(method, loaded)
@@ -173,7 +190,7 @@ def search_threshold(
         tried=tried,
     )
     print(f"[rates] {method} @ {target:g}: β={beta:.4g} (q={q:.4f}) search rate {rate:.3f}", flush=True)
-    if method != "tentative_frame":
+    if method != "tentative_frame" or not clone:
         return choice, None
     features = GateFeatures(loaded["tentative"], beta, float(np.std(clean)))
     data = collect_tentative_decisions(
@@ -263,14 +280,21 @@ def evaluate_with_controls(
 
 
 def evaluate_threshold(
-    choice: Threshold, control_seed: int, task: str, params: Params, data_dir: str
+    choice: Threshold,
+    control_seed: int,
+    task: str,
+    params: Params,
+    data_dir: str,
+    sarsa_dir: str | None = None,
+    seed: int = 0,
 ) -> MethodRun:
-    """A threshold method at its β, evaluated with its controls."""
+    """A threshold method at its β (the TFA's Q′ from ``sarsa_dir`` if given), evaluated with its
+    controls; ``seed`` names the run (the Q′ fit, for the TFA)."""
     torch.set_num_threads(params.torch_threads)
-    loaded = load_attack(task, params, data_dir)
+    loaded = load_attack(task, params, data_dir, sarsa_dir)
     gate = threshold_gate(choice["method"], loaded, choice["beta"])
     return evaluate_with_controls(
-        gate, choice["method"], choice["target_rate"], 0, control_seed, loaded, task, params
+        gate, choice["method"], choice["target_rate"], seed, control_seed, loaded, task, params
     )
 
 
@@ -426,7 +450,9 @@ def _matrix(group: pd.DataFrame, column: str) -> np.ndarray:
 
 def summarize(episodes: pd.DataFrame, reps: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Per method and target: the point (seed-level CI) and its gains over both controls; per
-    target: OFA − TFA and OFA − action deviation, paired by episode. Returns (points, comparisons)."""
+    target: OFA − TFA and OFA − action deviation, paired by episode (against a rival with several
+    runs, such as the TFA over Q′ fits: over all of them, :func:`~ssmdp.hierarchical.crossed_difference`,
+    and against each). Returns (points, comparisons)."""
     points, comparisons = [], []
     for (method, target), group in episodes.groupby(["method", "target_rate"], sort=True):
         returns = _matrix(group, "return")
@@ -466,21 +492,28 @@ def summarize(episodes: pd.DataFrame, reps: int, seed: int) -> tuple[pd.DataFram
             other = group[group["method"] == rival]
             if ofa.empty or other.empty:
                 continue
-            diff = paired_difference(_matrix(ofa, "return"), _matrix(other, "return"), reps, seed)
-            comparisons.append(
-                {
-                    "target_rate": target,
-                    "comparison": f"optimal_frame - {rival}",
-                    "gain": diff["mean"],
-                    "ci_low": diff["ci_low"],
-                    "ci_high": diff["ci_high"],
-                    "t_low": diff["t_low"],
-                    "t_high": diff["t_high"],
-                    "p_more_damage": diff["p_more_damage"],
-                    "verdict": verdict(diff),
-                    "per_seed": " ".join(f"{v:+.1f}" for v in diff["per_seed"]),
-                }
-            )
+            gates, rivals = _matrix(ofa, "return"), _matrix(other, "return")
+            if len(rivals) == 1:
+                diffs = {rival: paired_difference(gates, rivals, reps, seed)}
+            else:  # a rival with several runs (the TFA's Q′ fits): over all of them, then against each
+                diffs = {rival: crossed_difference(gates, rivals, reps, seed)}
+                for fit, row in zip(sorted(other["seed"].unique()), rivals, strict=True):
+                    diffs[f"{rival}[fit={fit}]"] = paired_difference(gates, row, reps, seed)
+            for name, diff in diffs.items():
+                comparisons.append(
+                    {
+                        "target_rate": target,
+                        "comparison": f"optimal_frame - {name}",
+                        "gain": diff["mean"],
+                        "ci_low": diff["ci_low"],
+                        "ci_high": diff["ci_high"],
+                        "t_low": diff["t_low"],
+                        "t_high": diff["t_high"],
+                        "p_more_damage": diff["p_more_damage"],
+                        "verdict": verdict(diff),
+                        "per_seed": " ".join(f"{v:+.1f}" for v in diff["per_seed"]),
+                    }
+                )
     return pd.DataFrame(points), pd.DataFrame(comparisons)
 
 

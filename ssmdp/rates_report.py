@@ -9,10 +9,12 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
+from ssmdp.config import Params
 from ssmdp.io import atomic_save
 from ssmdp.layout import TaskDirs
-from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, POINTS_FILE
+from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, POINTS_FILE, summarize
 from ssmdp.report import VERDICTS
+from ssmdp.sarsa_fits import EPISODES_FILE as FIT_EPISODES_FILE
 
 #: The rates stage's folder under ``data/<task>/`` (``dvc.yaml`` passes it to the stage).
 RATES_DIR = "rates"
@@ -28,21 +30,50 @@ def _ci(low: float, high: float) -> str:
 def points_table(points: pd.DataFrame) -> str:
     """Every method at every target rate, against both of its controls (markdown)."""
     lines = [
-        "| task | target | method | seeds | rate | return [CI] | i.i.d. random | − i.i.d. [CI] | "
-        "burst-matched (mean burst) | − burst-matched [CI] | P(more damage than it) | falls |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | target | method | seeds | rate | return [CI] | per seed or fit | i.i.d. random | "
+        "− i.i.d. [CI] | burst-matched (mean burst) | − burst-matched [CI] | P(more damage than it) | "
+        "falls |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in points.itertuples():
         rate = f"{r.attack_rate:.3f}" if r.seeds == 1 else f"{r.attack_rate_min:.3f}–{r.attack_rate_max:.3f}"
         lines.append(
             f"| {r.task} | {r.target_rate:g} | {LABELS[r.method]} | {r.seeds} | {rate} | "
-            f"{r.return_mean:,.0f} [{r.ci_low:,.0f}, {r.ci_high:,.0f}] | {r.iid_return_mean:,.0f} | "
+            f"{r.return_mean:,.0f} [{r.ci_low:,.0f}, {r.ci_high:,.0f}] | {_runs(r.per_seed, r.seeds)} | "
+            f"{r.iid_return_mean:,.0f} | "
             f"{r.iid_gain:+,.0f} {_ci(r.iid_gain_low, r.iid_gain_high)} | "
             f"{r.burst_return_mean:,.0f} ({r.mean_burst:.1f}) | "
             f"{r.burst_gain:+,.0f} {_ci(r.burst_gain_low, r.burst_gain_high)} | "
             f"{r.burst_p_more_damage:.2f} | {r.fall_rate:.2f} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _runs(per_seed: str, seeds: int) -> str:
+    """The per-run returns of a point with several runs (gate seeds, Q′ fits); "—" for one run."""
+    return " / ".join(f"{float(v):,.0f}" for v in str(per_seed).split()) if seeds > 1 else "—"
+
+
+def rival_label(comparison: str) -> str:
+    """``optimal_frame - tentative_frame[fit=1]`` → ``TFA fit 1``; over every fit, ``TFA`` alone."""
+    rival = comparison.split(" - ")[1]
+    method, _, fit = rival.partition("[fit=")
+    return LABELS[method] + (f" fit {fit.rstrip(']')}" if fit else "")
+
+
+def pooled_summary(
+    params: Params, task: str, data_dir: str | Path
+) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """``task``'s rates-stage episodes, with the TFA runs of the other Q′ fits beside fit 0's where the
+    ``sarsa_fits`` stage ran for it, and their points and comparisons (:func:`ssmdp.rates.summarize`).
+    Without other fits, the rates stage's own points and comparisons."""
+    dirs = TaskDirs.of(task, data_dir)
+    episodes = pd.read_csv(dirs.rates / EPISODES_FILE)
+    if task not in params.sarsa_fits.tasks:
+        return episodes, pd.read_csv(dirs.rates / POINTS_FILE), pd.read_csv(dirs.rates / COMPARISONS_FILE)
+    episodes = pd.concat([episodes, pd.read_csv(dirs.sarsa_fits / FIT_EPISODES_FILE)], ignore_index=True)
+    points, comparisons = summarize(episodes, params.evaluate.bootstrap_reps, params.seeds.timing_control)
+    return episodes, points, comparisons
 
 
 def comparisons_table(comparisons: pd.DataFrame) -> str:
@@ -53,9 +84,8 @@ def comparisons_table(comparisons: pd.DataFrame) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in comparisons.itertuples():
-        rival = r.comparison.split(" - ")[1]
         lines.append(
-            f"| {r.task} | {r.target_rate:g} | OFA − {LABELS[rival]} | {r.gain:+,.0f} | "
+            f"| {r.task} | {r.target_rate:g} | OFA − {rival_label(r.comparison)} | {r.gain:+,.0f} | "
             f"{_ci(r.ci_low, r.ci_high)} | {_ci(r.t_low, r.t_high)} | {r.p_more_damage:.2f} | "
             f"{VERDICTS[r.verdict]} |"
         )
@@ -85,16 +115,15 @@ def figure(points: pd.DataFrame, per_seed: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def write_rates_report(tasks: list[str], data_dir: str | Path, results_dir: str | Path, dpi: int):
+def write_rates_report(params: Params, data_dir: str | Path, results_dir: str | Path):
     """``results_dir``'s ``rates.md``, ``rates.csv``, ``rates_comparisons.csv`` and ``fig_rates.png``
-    from the rates stage of
-    every task in ``tasks``. Returns the markdown and the figure."""
-    dirs = {t: TaskDirs.of(t, data_dir).root / RATES_DIR for t in tasks}
-    points = pd.concat([pd.read_csv(dirs[t] / POINTS_FILE).assign(task=t) for t in tasks], ignore_index=True)
-    comparisons = pd.concat(
-        [pd.read_csv(dirs[t] / COMPARISONS_FILE).assign(task=t) for t in tasks], ignore_index=True
-    )
-    episodes = pd.concat([pd.read_csv(dirs[t] / EPISODES_FILE).assign(task=t) for t in tasks])
+    from the rates stage of every task of ``rates.tasks``, with the TFA over its Q′ fits where the
+    ``sarsa_fits`` stage ran (:func:`pooled_summary`). Returns the markdown and the figure."""
+    tasks, dpi = params.rates.tasks, params.report.dpi
+    pooled = {t: pooled_summary(params, t, data_dir) for t in tasks}
+    points = pd.concat([pooled[t][1].assign(task=t) for t in tasks], ignore_index=True)
+    comparisons = pd.concat([pooled[t][2].assign(task=t) for t in tasks], ignore_index=True)
+    episodes = pd.concat([pooled[t][0].assign(task=t) for t in tasks])
     per_seed = episodes.groupby(["task", "method", "target_rate", "seed"], as_index=False)[
         ["attack_rate", "return", "iid_return", "burst_return"]
     ].mean()
@@ -107,7 +136,9 @@ def write_rates_report(tasks: list[str], data_dir: str | Path, results_dir: str 
         "over the per-seed paired differences, and a verdict needs both to exclude 0. Each run's "
         "controls run at its own evaluation rate on the same episodes; the burst-matched one with its "
         "mean burst length measured on selection episodes. Falls: the share of episodes that end "
-        "before the time limit.\n"
+        "before the time limit. Where the TFA has several Q′ fits (seeds > 1), its CI resamples fits, "
+        "then episodes, and OFA − TFA is given over the fits (gate seeds and fits resampled "
+        "independently, episodes shared) and against each fit.\n"
     )
     figure_ = figure(points, per_seed)
     results_dir = Path(results_dir)

@@ -18,7 +18,7 @@ from ssmdp.config import Params
 from ssmdp.gates import RandomGate, Tentative
 from ssmdp.io import atomic_save, write_json
 from ssmdp.q_quality import q_comparison, quality_of
-from ssmdp.sarsa import collect_transitions, fit_robust_sarsa, q_values, save_q
+from ssmdp.sarsa import Transitions, collect_transitions, fit_robust_sarsa, q_values, save_q
 from ssmdp.seeds import episode_seeds
 from ssmdp.timing_signal import TimingSignal, measure
 from ssmdp.victim import Victim
@@ -39,18 +39,20 @@ class SarsaResult:
     timing: TimingSignal
 
 
-def train_sarsa(
-    task: str, params: Params, victim_dir: str | Path, adversary_dir: str | Path, out_dir: str | Path
-) -> SarsaResult:
-    """Fit Q′ on the behaviour episodes of ``seeds.sarsa`` (clean, stochastic victim, and h at
-    random timing for each of ``sarsa.attack_rates``), check it on the held-out clean episodes
-    after them and measure its timing signal on ``seeds.sarsa_diagnostic`` episodes under the
-    Optimal Attack (:mod:`ssmdp.timing_signal`); write ``q.pt``, ``manifest.json``,
-    ``timing.csv`` and ``metrics.json`` to ``out_dir``."""
-    torch.set_num_threads(params.torch_threads)
+@dataclass(frozen=True)
+class BehaviourData:
+    """The transitions Q′ is fitted on and the held-out clean ones it is checked on."""
+
+    train: Transitions
+    heldout: Transitions
+    sources: int
+    collect_seconds: float
+
+
+def collect_behaviour(task: str, params: Params, victim: Victim, adversary: OptimalAttack) -> BehaviourData:
+    """The behaviour episodes of ``seeds.sarsa`` (clean, stochastic victim, and h at random timing
+    for each of ``sarsa.attack_rates``) and the held-out clean episodes after them."""
     s, n_envs = params.sarsa, params.rollout_envs
-    victim = Victim.load(victim_dir, task)
-    adversary = OptimalAttack.load(adversary_dir, params.epsilon[task], victim)
     sizes = [s.train_episodes, s.stochastic_episodes, *[s.attacked_episodes] * len(s.attack_rates)]
     seeds = episode_seeds(params.seeds.sarsa, sum(sizes) + s.heldout_episodes)
     blocks, start = [], 0
@@ -68,11 +70,41 @@ def train_sarsa(
             parts.append(collect_transitions(victim, task, block, n_envs, adversary=adversary, gate=gate))
     train = concatenate(parts)
     heldout = collect_transitions(victim, task, blocks[-1], n_envs)
-    collect_seconds = time.perf_counter() - t0
-    print(f"[sarsa] {len(train):,} behaviour transitions from {len(parts)} sources", flush=True)
+    return BehaviourData(train, heldout, len(parts), time.perf_counter() - t0)
+
+
+def train_sarsa(
+    task: str, params: Params, victim_dir: str | Path, adversary_dir: str | Path, out_dir: str | Path
+) -> SarsaResult:
+    """Fit Q′ on the behaviour episodes (:func:`collect_behaviour`) with the fit seed
+    ``seeds.train``, then check and measure it (:func:`fit_sarsa`)."""
+    torch.set_num_threads(params.torch_threads)
+    victim = Victim.load(victim_dir, task)
+    adversary = OptimalAttack.load(adversary_dir, params.epsilon[task], victim)
+    data = collect_behaviour(task, params, victim, adversary)
+    return fit_sarsa(task, params, victim, adversary, data, params.seeds.train, out_dir)
+
+
+def fit_sarsa(
+    task: str,
+    params: Params,
+    victim: Victim,
+    adversary: OptimalAttack,
+    data: BehaviourData,
+    fit_seed: int,
+    out_dir: str | Path,
+) -> SarsaResult:
+    """Fit Q′ on ``data`` with ``fit_seed`` (network init and minibatch order), check it on the
+    held-out clean episodes and measure its timing signal on ``seeds.sarsa_diagnostic`` episodes
+    under the Optimal Attack (:mod:`ssmdp.timing_signal`); write ``q.pt``, ``manifest.json``,
+    ``timing.csv`` and ``metrics.json`` to ``out_dir``."""
+    torch.set_num_threads(params.torch_threads)
+    s = params.sarsa
+    train, heldout = data.train, data.heldout
+    print(f"[sarsa] {len(train):,} behaviour transitions from {data.sources} sources", flush=True)
 
     t0 = time.perf_counter()
-    q, history = fit_robust_sarsa(train, s, seed=params.seeds.train)
+    q, history = fit_robust_sarsa(train, s, seed=fit_seed)
     fit_seconds = time.perf_counter() - t0
     heldout_q, heldout_returns, horizon = q_comparison(q, heldout, s.gamma)
     d = params.sarsa.diagnostic
@@ -103,7 +135,7 @@ def train_sarsa(
         "on_policy_quality": quality_of(heldout_q, heldout_returns, horizon),
         "final_td_loss": history[-1]["td_loss"],
         "final_robust_loss": history[-1]["robust_loss"],
-        "collect_seconds": collect_seconds,
+        "collect_seconds": data.collect_seconds,
         "fit_seconds": fit_seconds,
         "diagnostic_seconds": diagnostic_seconds,
     }

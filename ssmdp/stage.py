@@ -10,7 +10,8 @@
 2. takes a lock on the stage (its file holds the run's pid), so that two runs of it never write
    the same artefacts at once;
 3. copies the stage's outs, as ``dvc.yaml`` declares them, to a backup under ``.dvc/tmp``;
-4. executes the notebook with papermill, in its own process group, into a temporary file; every
+4. executes the notebook with papermill, in its own process group, into a temporary file, with the
+   commit it runs at as the parameter ``ran_at_commit`` (:func:`code_commit`); every
    process of the run carries :data:`RUN_ENV` in its environment, so that it can be found even
    after its parent has died;
 5. on success renames that file onto ``<executed>`` and drops the backup; on failure, SIGTERM,
@@ -40,6 +41,7 @@ import contextlib
 import errno
 import fcntl
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -57,6 +59,13 @@ from ssmdp.config import ConfigError, load_params
 BACKUP_ROOT = Path(".dvc/tmp/ssmdp-backup")
 LOCK_ROOT = Path(".dvc/tmp/ssmdp-locks")
 CHECKPOINT_ROOT = Path(".dvc/tmp/ssmdp-checkpoints")
+#: The out of the ``check_params`` stage, which every other stage depends on, so that a plain
+#: ``dvc repro`` validates ``params.yaml`` before any stage runs.
+VALID_MARK = "params.yaml is valid (ssmdp.config)\n"
+#: A stage's executed notebook while papermill writes it: ``.<stem>.<pid>.tmp.ipynb``.
+TEMPORARY_NOTEBOOK = re.compile(r"^\.(?P<stem>.+)\.(?P<pid>\d+)\.tmp\.ipynb$")
+#: What a stage's result is made of, besides the artefacts of the stages before it.
+CODE = ("ssmdp", "notebooks", "dvc.yaml", "params.yaml")
 #: Seconds between SIGTERM and SIGKILL when stopping papermill and its kernel.
 GRACE_SECONDS = 5.0
 COMPLETE = "COMPLETE"
@@ -338,6 +347,18 @@ def restore_stale() -> Stale:
     return stale
 
 
+def remove_dead_temporaries(root: Path = Path("executed")) -> list[Path]:
+    """Delete the temporary executed notebooks under ``root`` whose papermill run has died; return
+    them. A live run's temporary file is left alone."""
+    removed = []
+    for path in sorted(root.rglob(".*.tmp.ipynb")) if root.is_dir() else []:
+        match = TEMPORARY_NOTEBOOK.match(path.name)
+        if match and not _alive(int(match["pid"])):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
 def _dvc_ancestors() -> list[int]:
     """This process's ancestors up to the ``dvc`` process that started it; none if DVC did not.
 
@@ -452,6 +473,22 @@ class _Interrupted(Exception):
         self.why = why
 
 
+def code_commit() -> str:
+    """The commit the stage runs at, ``+changes`` if its code or params (:data:`CODE`) differ from
+    it; ``unknown`` outside a git checkout. Papermill writes it into the executed notebook."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", *CODE],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
+
+
 def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, str]]) -> int:
     """Run ``notebook`` into ``executed`` as described in the module docstring; return the exit code."""
     try:
@@ -481,7 +518,7 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
     executed.parent.mkdir(parents=True, exist_ok=True)
     tmp = executed.with_name(f".{executed.stem}.{os.getpid()}.tmp.ipynb")
     argv = [sys.executable, "-m", "papermill", str(notebook), str(tmp), "-k", "python3"]
-    argv += ["--log-output", "--no-progress-bar"]
+    argv += ["--log-output", "--no-progress-bar", "-p", "ran_at_commit", code_commit()]
     for name, value in parameters:
         argv += ["-p", name, value]
 
@@ -558,6 +595,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-p", nargs=2, action="append", default=[], metavar=("NAME", "VALUE"))
     ap.add_argument("--restore", action="store_true", help="only restore what killed runs left behind")
     ap.add_argument("--check-params", type=Path, metavar="FILE", help="only validate a params file")
+    ap.add_argument("--mark", type=Path, metavar="OUT", help="with --check-params: write OUT if it is valid")
     args = ap.parse_args(argv)
     if args.check_params:
         try:
@@ -565,12 +603,20 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as err:
             print(err, file=sys.stderr)
             return 2
+        if args.mark:
+            from ssmdp.io import atomic_save
+
+            # Always the same bytes: the stages after it see an unchanged dep and do not rerun.
+            atomic_save(args.mark, lambda p: p.write_text(VALID_MARK))
         return 0
     if args.restore:
         stale = restore_stale()
         for line in [*stale.running.values(), *stale.refused.values()]:
             print(line, file=sys.stderr)
         print("restored:", ", ".join(stale.restored) or "nothing")
+        removed = remove_dead_temporaries()
+        if removed:
+            print("removed the temporary notebooks of killed runs:", ", ".join(map(str, removed)))
         return 1 if stale.running or stale.refused else 0
     if not (args.stage and args.notebook and args.executed):
         ap.error("stage, notebook and executed are required")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from ssmdp.hierarchical import excludes_zero, hierarchical_interval, paired_difference
+from ssmdp.hierarchical import crossed_difference, excludes_zero, hierarchical_interval, paired_difference
 
 
 def episode_only(values: np.ndarray, reps: int, seed: int) -> tuple[float, float]:
@@ -218,3 +218,36 @@ def test_vectorised_fast_enough():
     paired_difference(values, values[:1], reps=2000, seed=0)
     hierarchical_interval(values, reps=2000, seed=0)
     assert time.perf_counter() - start < 1.0
+
+
+def test_crossed_difference_of_a_shifted_rival_is_the_shift():
+    rng = np.random.default_rng(0)
+    rival = rng.normal(size=(3, 40))
+    method = np.concatenate([rival, rival[:2]]) - 2.5  # five rows, each some rival row minus 2.5
+    est = crossed_difference(np.full((5, 40), 1.0), np.full((3, 40), 3.5), reps=200, seed=0)
+    assert est["mean"] == est["ci_low"] == est["ci_high"] == pytest.approx(-2.5)
+    assert est["p_more_damage"] == 1.0 and est["seeds"] == 5
+    est = crossed_difference(method, rival, reps=500, seed=0)
+    assert est["mean"] == pytest.approx(method.mean(axis=1).mean() - rival.mean(axis=1).mean())
+    assert est["ci_low"] < est["mean"] < est["ci_high"] < 0
+
+
+def test_crossed_difference_with_one_rival_row_has_the_paired_t_interval():
+    rng = np.random.default_rng(1)
+    method, rival = rng.normal(size=(5, 30)), rng.normal(size=(1, 30))
+    crossed = crossed_difference(method, rival, reps=100, seed=0)
+    paired = paired_difference(method, rival, reps=100, seed=0)
+    assert crossed["mean"] == pytest.approx(paired["mean"])
+    assert (crossed["t_low"], crossed["t_high"]) == pytest.approx((paired["t_low"], paired["t_high"]))
+    assert crossed["per_seed"] == pytest.approx(paired["per_seed"])
+
+
+def test_crossed_difference_widens_with_the_rivals_spread():
+    rng = np.random.default_rng(2)
+    method = rng.normal(size=(5, 50))
+    tight = rng.normal(size=(3, 50)) * 0.1
+    spread = tight + np.array([[-3.0], [0.0], [3.0]])  # the same mean, fits far apart
+    narrow = crossed_difference(method, tight, reps=1000, seed=0)
+    wide = crossed_difference(method, spread, reps=1000, seed=0)
+    assert wide["ci_high"] - wide["ci_low"] > 2 * (narrow["ci_high"] - narrow["ci_low"])
+    assert wide["t_high"] - wide["t_low"] > 2 * (narrow["t_high"] - narrow["t_low"])

@@ -49,6 +49,8 @@ def test_a_stage_writes_its_own_folder_and_reads_known_ones(name):
     for path in outs:
         assert path.startswith(f"{own}/"), path
     for path in _data_paths(stage, "deps"):
+        if path == f"{layout.DATA}/params.valid":  # the params check's out, which every stage reads
+            continue
         assert path.startswith(PREFIX) and path[len(PREFIX) :].split("/")[0] in layout.STAGES, path
 
 

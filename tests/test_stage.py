@@ -193,7 +193,12 @@ def test_stage_outs_come_from_dvc_yaml():
 def test_every_stage_runs_through_the_runner_and_persists_its_outs():
     for name, spec in yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"].items():
         spec = spec.get("do", spec)
-        assert spec["cmd"].startswith(f"python -m ssmdp.stage {name}"), name
+        runner = (
+            "python -m ssmdp.stage --check-params"
+            if name == "check_params"
+            else f"python -m ssmdp.stage {name}"
+        )
+        assert spec["cmd"].startswith(runner), name
         for kind in ("outs", "metrics", "plots"):
             for entry in spec.get(kind, []):
                 ((path, opts),) = entry.items()
@@ -410,3 +415,45 @@ def test_make_repro_checks_the_params_before_dvc(bad_params):
     )
     assert proc.returncode != 0
     assert "gate.unknown_key" in proc.stderr, proc.stdout + proc.stderr
+
+
+def test_restore_removes_the_temporary_notebook_of_a_killed_run_only(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    folder = tmp_path / "executed" / "Hopper-v5"
+    folder.mkdir(parents=True)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    killed = folder / f".01_victim.{dead.pid}.tmp.ipynb"
+    running = folder / f".02_adversary.{os.getpid()}.tmp.ipynb"
+    kept = folder / "01_victim.ipynb"
+    for path in (killed, running, kept):
+        path.write_text("{}")
+    assert stage.main(["--restore"]) == 0
+    assert not killed.exists() and running.exists() and kept.exists()
+    assert str(killed.relative_to(tmp_path)) in capsys.readouterr().out
+
+
+def test_check_params_marks_valid_params_with_the_same_bytes_every_time(tmp_path, bad_params):
+    mark = tmp_path / "params.valid"
+    assert stage.main(["--check-params", str(REPO / "params.yaml"), "--mark", str(mark)]) == 0
+    first = mark.read_bytes()
+    assert stage.main(["--check-params", str(REPO / "params.yaml"), "--mark", str(mark)]) == 0
+    assert mark.read_bytes() == first == stage.VALID_MARK.encode()
+    mark.unlink()
+    assert stage.main(["--check-params", str(bad_params["unknown"]), "--mark", str(mark)]) == 2
+    assert not mark.exists()
+
+
+def test_a_plain_dvc_repro_refuses_an_unknown_key_before_any_stage_runs(tmp_path):
+    from ssmdp.demo import scratch_copy, tiny_params
+
+    repo = scratch_copy(tmp_path / "repo")
+    params = tiny_params(yaml.safe_load((repo / "params.yaml").read_text()))
+    params["seeds"]["bogus_base"] = 5_000_000
+    (repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    proc = dvc(["repro"], repo)
+    said = proc.stdout + proc.stderr
+    assert proc.returncode != 0 and "seeds.bogus_base" in said, said[-2000:]
+    assert "Running stage 'check_params'" in said
+    assert said.count("Running stage") == 1, said[-2000:]
+    assert not (repo / "data" / "params.valid").exists() and not (repo / "executed").exists()

@@ -47,7 +47,11 @@ def _closure(modules: set[str]) -> set[str]:
 STAGES = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
 
 
-@pytest.mark.parametrize("name", sorted(STAGES))
+#: The one stage without a notebook: it validates params.yaml (ssmdp.stage --check-params).
+CHECK_PARAMS = "check_params"
+
+
+@pytest.mark.parametrize("name", sorted(set(STAGES) - {CHECK_PARAMS}))
 def test_stage_deps_are_the_modules_its_notebook_uses(name):
     stage = STAGES[name].get("do", STAGES[name])
     deps = stage["deps"]
@@ -80,3 +84,13 @@ def test_config_holds_only_the_schema():
 def test_the_warm_start_is_a_dep_of_the_adversary_stage_only():
     users = {name for name, spec in STAGES.items() if "ssmdp/warm_start.py" in spec.get("do", spec)["deps"]}
     assert users == {"adversary"}
+
+
+def test_every_stage_runs_after_the_params_check():
+    """A plain ``dvc repro`` validates params.yaml first: every stage depends on the check's out."""
+    mark = STAGES[CHECK_PARAMS]["outs"][0]
+    mark = next(iter(mark)) if isinstance(mark, dict) else mark
+    assert STAGES[CHECK_PARAMS]["deps"] == ["params.yaml", "ssmdp/config.py"]
+    for name, spec in STAGES.items():
+        if name != CHECK_PARAMS:
+            assert mark in spec.get("do", spec)["deps"], name

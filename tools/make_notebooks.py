@@ -11,10 +11,13 @@ from pathlib import Path
 import nbformat
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
+#: The last line of every ``parameters`` cell: ``ssmdp.stage`` passes the commit the stage runs at.
+RAN_AT = 'ran_at_commit = "unknown"  # set by ssmdp.stage: the commit this notebook was executed at'
+
 
 def task_parameters(*lines: str) -> tuple[str, str]:
     """The ``parameters`` cell of a per-task stage: the task, the params file, then ``lines``."""
-    return ("parameters", "\n".join(['task = "Hopper-v5"', 'params_path = "params.yaml"', *lines]))
+    return ("parameters", "\n".join(['task = "Hopper-v5"', 'params_path = "params.yaml"', *lines, RAN_AT]))
 
 
 NOTEBOOKS: dict[str, list[tuple[str, str]]] = {
@@ -639,6 +642,71 @@ plt.show()""",
 display(Markdown("**Reading.**\\n\\n" + "\\n".join(lines)))""",
         ),
     ],
+    "11_sarsa_fits.ipynb": [
+        (
+            "md",
+            """# Stage 11 — the TFA over several Q′ fits
+
+Fit 0 is the `sarsa` stage's Q′, which every other stage uses. Each fit k of `sarsa_fits.fits` is the
+same fit with its seed `seeds.train + k` (network init and minibatch order): the same settings, the
+same behaviour episodes (collected once here). For every fit and every target of `rates.targets`, as
+the rates stage does for fit 0: β bisected to the rate on `seeds.search` episodes, then the TFA on the
+`seeds.evaluation` episodes beside i.i.d. and burst-matched random timing at its rate. The report
+pools the fits with fit 0, so the TFA's rows carry a CI over fits, then episodes.
+
+Each fit also scores the burst diagnostic's states, drawn and branched here as stage 10 does (fit
+0's TFA at β*, so one set of targets for every fit): t(x)'s AUC where a cell has at least 20
+positives, and its Spearman correlation with the return the burst costs everywhere.
+
+Artefacts (`data/<task>/sarsa_fits/`): `fits/fit=<k>/` (as `sarsa/`: `q.pt`, `manifest.json`,
+`timing.csv`, `metrics.json`), `thresholds.json`, `episodes.csv`, `diagnostic.csv`, `metrics.json`.""",
+        ),
+        task_parameters(
+            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/, sarsa/, tentative/ and rates/',
+            'out_dir = "data/Hopper-v5/sarsa_fits"',
+        ),
+        (
+            "code",
+            """from pathlib import Path
+
+import pandas as pd
+from IPython.display import Markdown, display
+
+from ssmdp.config import load_params
+from ssmdp.layout import TaskDirs
+from ssmdp.rates import EPISODES_FILE
+from ssmdp.sarsa_fits import EPISODES_FILE as FIT_EPISODES_FILE
+from ssmdp.sarsa_fits import sarsa_fits_task
+
+params = load_params(params_path)
+out = Path(out_dir)
+diagnostic = sarsa_fits_task(task, params, Path(data_dir), out)
+display(diagnostic.round(3))""",
+        ),
+        (
+            "code",
+            """first = pd.read_csv(TaskDirs(Path(data_dir)).rates / EPISODES_FILE)
+tfa = pd.concat([first[first["method"] == "tentative_frame"], pd.read_csv(out / FIT_EPISODES_FILE)])
+columns = ["return", "attack_rate", "burst_return"]
+by_fit = tfa.groupby(["target_rate", "seed"])[columns].mean().unstack("seed")
+display(by_fit.round(3))
+
+
+def reading(by_fit: pd.DataFrame) -> str:
+    lines = []
+    for rho, row in by_fit.iterrows():
+        returns = row["return"]
+        fits = ", ".join(f"fit {k}: {v:,.0f}" for k, v in returns.items())
+        lines.append(
+            f"- ρ = {rho:g}: {fits} (spread {returns.max() - returns.min():,.0f}); "
+            f"burst-matched random timing {row['burst_return'].mean():,.0f}"
+        )
+    return "**Reading.** The TFA's return on the evaluation episodes, per Q′ fit:\\n\\n" + "\\n".join(lines)
+
+
+display(Markdown(reading(by_fit)))""",
+        ),
+    ],
     "08_report.ipynb": [
         (
             "md",
@@ -654,7 +722,7 @@ at its own rate, paired per episode, with rliable's 95 % CIs); and Fig. 2, the r
 Artefacts: `results/table1.{md,csv}`, `results/timing_gain.{md,csv}`, `results/frontier.csv`,
 `results/fig2.png`, `results/metrics.json`.""",
         ),
-        ("parameters", 'params_path = "params.yaml"\nresults_dir = "results"'),
+        ("parameters", f'params_path = "params.yaml"\nresults_dir = "results"\n{RAN_AT}'),
         (
             "code",
             """from pathlib import Path
@@ -686,8 +754,7 @@ Artefacts: `results/rates.md`, `results/rates.csv`, `results/rates_comparisons.c
             "code",
             """from ssmdp.rates_report import write_rates_report
 
-dpi = params.report.dpi
-rates_md, rates_fig = write_rates_report(params.rates.tasks, Path("data"), Path(results_dir), dpi)
+rates_md, rates_fig = write_rates_report(params, Path("data"), Path(results_dir))
 display(Markdown(rates_md))""",
         ),
         (
@@ -713,19 +780,21 @@ display(Markdown(reading))""",
 
 The burst diagnostic of each task of `burst_diagnostic.tasks` (`data/<task>/burst_diagnostic/`):
 t(x)'s ROC AUC for "a k-step burst here makes the victim fall within H steps, and no burst does
-not", with the continuation as the TFA, and whether that target reproduces.
+not", with the continuation as the TFA, and whether that target reproduces; then each Q′ fit of
+`sarsa_fits` scored on the same states (`data/<task>/sarsa_fits/diagnostic.csv`).
 Artefact: `results/burst_diagnostic.md`.""",
         ),
         (
             "code",
-            """from ssmdp.burst_diagnostic import FOLDER
-from ssmdp.io import atomic_save
+            """from ssmdp.io import atomic_save
+from ssmdp.layout import TaskDirs
 from ssmdp.report import burst_diagnostic_table
+from ssmdp.sarsa_fits import DIAGNOSTIC_FILE
 
-diagnostic = {
-    t: pd.read_csv(Path("data") / t / FOLDER / "summary.csv") for t in params.burst_diagnostic.tasks
-}
-diagnostic_md = burst_diagnostic_table(diagnostic)
+dirs = {t: TaskDirs.of(t) for t in params.burst_diagnostic.tasks}
+diagnostic = {t: pd.read_csv(dirs[t].burst_diagnostic / "summary.csv") for t in dirs}
+by_fit = {t: pd.read_csv(TaskDirs.of(t).sarsa_fits / DIAGNOSTIC_FILE) for t in params.sarsa_fits.tasks}
+diagnostic_md = burst_diagnostic_table(diagnostic, by_fit)
 atomic_save(Path(results_dir) / "burst_diagnostic.md", lambda p: p.write_text(diagnostic_md))
 display(Markdown(diagnostic_md))""",
         ),
