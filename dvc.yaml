@@ -355,6 +355,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/ray_tasks.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
@@ -499,6 +500,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/ppo.py
         - ssmdp/rate_gate.py
+        - ssmdp/ray_tasks.py
         - ssmdp/rates.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py

@@ -198,6 +198,25 @@ def write_manifest(
     return manifest
 
 
+def save_sb3_artefact(model: Any, directory: str | Path, kind: str, victim: Any, **fields: Any) -> dict:
+    """Write an SB3 model's artefact: ``model.zip`` (SB3's save), then its ``manifest.json`` naming
+    ``victim``'s task and fingerprint and ``fields`` (:func:`write_manifest`). Returns the manifest."""
+    task, fingerprint = victim_identity(victim, kind)
+    directory = Path(directory)
+    atomic_save(directory / MODEL_FILE, model.save)
+    return write_manifest(
+        directory,
+        kind,
+        task,
+        victim.obs_dim,
+        victim.act_dim,
+        [MODEL_FILE],
+        policy=model.policy,
+        victim_sha256=fingerprint,
+        **fields,
+    )
+
+
 def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
@@ -278,6 +297,17 @@ def expect(path: str | Path, field: str, found: Any, wanted: Any) -> None:
         raise CheckpointError(f"{path}: {field} is {found!r}, expected {wanted!r}")
 
 
+def read_file(path: Path, missing: str) -> bytes:
+    """The bytes of ``path``; a :class:`CheckpointError` saying ``missing`` if it is no file, or why it
+    cannot be read."""
+    if not path.is_file():
+        raise CheckpointError(missing)
+    try:
+        return path.read_bytes()
+    except OSError as err:
+        raise CheckpointError(f"cannot read {path}: {err}") from None
+
+
 def read_verified(directory: str | Path, manifest: Mapping[str, Any], name: str) -> bytes:
     """The bytes of ``directory/name``, if their sha256 is the one the manifest lists."""
     directory = Path(directory)
@@ -285,12 +315,7 @@ def read_verified(directory: str | Path, manifest: Mapping[str, Any], name: str)
     listed = manifest["files"].get(name)
     if listed is None:
         raise CheckpointError(f"{directory / MANIFEST_FILE} does not list {name}")
-    if not path.is_file():
-        raise CheckpointError(f"{manifest['kind']} checkpoint missing: {path}")
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise CheckpointError(f"cannot read {path}: {err}") from None
+    data = read_file(path, f"{manifest['kind']} checkpoint missing: {path}")
     if sha256_bytes(data) != listed:
         raise CheckpointError(
             f"{path}: incomplete or mismatched artefact: its sha256 is not the one "

@@ -17,13 +17,14 @@ bend rather than for its timing.
 
 from __future__ import annotations
 
-import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from ssmdp.ray_tasks import gather, ray_session
 
 #: Offset of the random-timing controls' RNG seeds within ``seeds.timing_control``, one per run in
 #: grid order (the evaluate stage's controls use the offsets below it, Robust Sarsa's from 1,000).
@@ -99,24 +100,16 @@ def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_d
 
 def run_grid(task: str, params, data_dir: str | Path, out_dir: str | Path) -> list[dict]:
     """Every run of the grid as a Ray task (one CPU each); their results in grid order."""
-    import ray
-
     runs = grid(task, params)
     out_dir = Path(out_dir)
-    started = not ray.is_initialized()
-    if started:
-        # One torch thread per task (params.torch_threads); Ray's own workers log to this process.
-        ray.init(address=os.environ.get("RAY_ADDRESS"), include_dashboard=False, log_to_driver=True)
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(train_and_evaluate)
+    with ray_session(out_dir) as remote:
         refs = [
-            remote.remote(task, params, str(Path(data_dir).resolve()), r, str((out_dir / r.name).resolve()))
+            remote(train_and_evaluate)(
+                task, params, str(Path(data_dir).resolve()), r, str((out_dir / r.name).resolve())
+            )
             for r in runs
         ]
-        results = ray.get(refs)
-    finally:
-        if started:
-            ray.shutdown()
+        results = gather(refs, f"frontier@{task} runs")
     return results
 
 

@@ -9,22 +9,20 @@ gate (``start_from``), e.g. Table 1's, and then trades attacked steps for return
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ssmdp.artefacts import MANIFEST_FILE, MODEL_FILE, victim_identity, write_manifest
+from ssmdp.artefacts import save_sb3_artefact, victim_identity
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.gates import LearnedGate
-from ssmdp.io import atomic_save, write_json
-from ssmdp.ppo import SelectBest, build_ppo, learn
+from ssmdp.io import write_json
+from ssmdp.ppo import SelectBest, build_ppo, learn_and_record
 from ssmdp.rollout import rollout
 from ssmdp.seeds import episode_seeds
 from ssmdp.ss_mdp import SSMDP
@@ -51,20 +49,14 @@ def save_gate(
 
     ``victim`` and ``adversary`` are as :meth:`Victim.load` and :meth:`OptimalAttack.load` return them.
     """
-    task, fingerprint = victim_identity(victim, "gate")
+    victim_identity(victim, "gate")  # a victim from Victim.load, before anything is written
     if adversary.sha256 is None:
         raise CheckpointError("a gate is saved for an adversary loaded with OptimalAttack.load (its sha256)")
-    directory = Path(directory)
-    atomic_save(directory / MODEL_FILE, model.save)
-    return write_manifest(
+    return save_sb3_artefact(
+        model,
         directory,
         "gate",
-        task,
-        victim.obs_dim,
-        victim.act_dim,
-        [MODEL_FILE],
-        policy=model.policy,
-        victim_sha256=fingerprint,
+        victim,
         adversary_sha256=adversary.sha256,
         epsilon=float(adversary.epsilon),
         show_delta=bool(show_delta),
@@ -139,20 +131,10 @@ def train_gate(
         lambda m: save_gate(m, out_dir, victim, adversary, s.show_delta),
         include_start=True,
     )
-    t0 = time.perf_counter()
-    learn(
-        model,
-        s.timesteps[task],
-        select,
-        f"gate@{task} cost={s.attack_cost} seed={seed}",
-        artefacts=[out_dir / MODEL_FILE, out_dir / MANIFEST_FILE],
+    trained = learn_and_record(
+        model, s.timesteps[task], select, f"gate@{task} cost={s.attack_cost} seed={seed}", out_dir
     )
-    wall = time.perf_counter() - t0
-    venv.close()
-    curve = pd.DataFrame(select.selection.curve)
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
-
-    kept = curve.loc[curve["timesteps"] == select.selection.best_step].iloc[0]
+    curve, kept = trained.curve, trained.kept
     metrics = {
         "task": task,
         "epsilon": eps,
@@ -168,7 +150,7 @@ def train_gate(
         "start_selection_return": float(curve["return_mean"].iloc[0]),
         "best_timesteps": select.selection.best_step,
         "timesteps": int(model.num_timesteps),
-        "wall_seconds": wall,
+        "wall_seconds": trained.wall_seconds,
     }
     write_json(out_dir / "metrics.json", metrics)
     return metrics

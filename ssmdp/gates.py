@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from ssmdp.artefacts import MANIFEST_FILE, expect, load_ppo_policy, model_path, read_manifest, victim_identity
 from ssmdp.victim import CheckpointError, Victim
 
 if TYPE_CHECKING:
@@ -100,15 +101,6 @@ class LearnedGate:
         adversary to that victim. Any mismatch is a :class:`CheckpointError` naming both values;
         nothing in the files is executed.
         """
-        from ssmdp.artefacts import (
-            MANIFEST_FILE,
-            expect,
-            load_ppo_policy,
-            model_path,
-            read_manifest,
-            victim_identity,
-        )
-
         path = model_path(path)
         task, fingerprint = victim_identity(victim, "gate")
         if getattr(adversary, "sha256", None) is None:

@@ -104,25 +104,27 @@ def _percentile(samples: np.ndarray, level: float) -> tuple[float, float]:
     return float(low), float(high)
 
 
+def _intervals(mean: float, boot: np.ndarray, level: float, half: float | None) -> dict[str, float]:
+    """The bootstrap's percentile interval and the t interval ``mean ± half`` (nan without a ``half``:
+    one seed has no spread)."""
+    ci_low, ci_high = _percentile(boot, level)
+    t_low, t_high = (float("nan"),) * 2 if half is None else (float(mean - half), float(mean + half))
+    return {"ci_low": ci_low, "ci_high": ci_high, "t_low": t_low, "t_high": t_high}
+
+
 def _estimate(values: np.ndarray, boot: np.ndarray, level: float) -> SeedLevelEstimate:
     n_seeds, n_episodes = values.shape
     per_seed = values.mean(axis=1)
     mean = float(values.mean())
+    half = None
     if n_seeds > 1:
         half = sps.t.ppf((1.0 + level) / 2.0, n_seeds - 1) * per_seed.std(ddof=1) / np.sqrt(n_seeds)
-        t_low, t_high = float(mean - half), float(mean + half)
-    else:
-        t_low = t_high = float("nan")
-    ci_low, ci_high = _percentile(boot, level)
     return SeedLevelEstimate(
         mean=mean,
-        ci_low=ci_low,
-        ci_high=ci_high,
         seeds=n_seeds,
         episodes=n_episodes,
         per_seed=[float(x) for x in per_seed],
-        t_low=t_low,
-        t_high=t_high,
+        **_intervals(mean, boot, level, half),
     )
 
 
@@ -208,26 +210,20 @@ def crossed_difference(
         ].mean(axis=(1, 2, 3))
     per_m, per_r = m.mean(axis=1), r.mean(axis=1)
     mean = float(per_m.mean() - per_r.mean())
+    half = None
     if n_m > 1:
         var_m, var_r = per_m.var(ddof=1) / n_m, (per_r.var(ddof=1) / n_r if n_r > 1 else 0.0)
         se = np.sqrt(var_m + var_r)
         terms = var_m**2 / (n_m - 1) + (var_r**2 / (n_r - 1) if n_r > 1 else 0.0)
         dof = (var_m + var_r) ** 2 / terms if terms > 0 else float(n_m - 1)
         half = float(sps.t.ppf((1.0 + level) / 2.0, dof) * se)
-        t_low, t_high = mean - half, mean + half
-    else:
-        t_low = t_high = float("nan")
-    ci_low, ci_high = _percentile(diffs, level)
     p_low, p_high = _percentile(shares, level)
     return PairedEstimate(
         mean=mean,
-        ci_low=ci_low,
-        ci_high=ci_high,
         seeds=n_m,
         episodes=n_e,
         per_seed=[float(x) for x in per_m - per_r.mean()],
-        t_low=t_low,
-        t_high=t_high,
+        **_intervals(mean, diffs, level, half),
         p_more_damage=float(more.mean()),
         p_ci_low=p_low,
         p_ci_high=p_high,

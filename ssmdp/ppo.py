@@ -12,13 +12,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pandas as pd
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv
 
-from ssmdp.artefacts import ACTIVATIONS
+from ssmdp.artefacts import ACTIVATIONS, MANIFEST_FILE, MODEL_FILE
 from ssmdp.config import PPOSettings
+from ssmdp.io import atomic_save
 
 
 def with_overrides(base: PPOSettings, override: dict) -> PPOSettings:
@@ -194,3 +196,28 @@ class SelectBest(BaseCallback):
     def _on_training_end(self) -> None:
         if not self.selection.curve or self.selection.curve[-1]["timesteps"] != self.num_timesteps:
             self.check()
+
+
+@dataclass(frozen=True)
+class Trained:
+    """What :func:`learn_and_record` leaves besides the artefact: the selection curve, the kept
+    checkpoint's row of it, and the training's wall time."""
+
+    curve: pd.DataFrame
+    kept: pd.Series
+    wall_seconds: float
+
+
+def learn_and_record(
+    model: PPO, timesteps: int, selection: SelectBest, what: str, out_dir: Path, curve_file: str = "curve.csv"
+) -> Trained:
+    """:func:`learn` a gate whose ``selection`` saves ``model.zip`` and ``manifest.json`` to
+    ``out_dir``, then close its env and write the selection curve to ``out_dir / curve_file``."""
+    t0 = time.perf_counter()
+    learn(model, timesteps, selection, what, artefacts=[out_dir / MODEL_FILE, out_dir / MANIFEST_FILE])
+    wall = time.perf_counter() - t0
+    model.get_env().close()
+    curve = pd.DataFrame(selection.selection.curve)
+    atomic_save(out_dir / curve_file, lambda p: curve.to_csv(p, index=False))
+    kept = curve.loc[curve["timesteps"] == selection.selection.best_step].iloc[0]
+    return Trained(curve, kept, wall)

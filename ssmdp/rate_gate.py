@@ -19,7 +19,6 @@ Training, for one ρ and one PPO seed:
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TypedDict
@@ -33,19 +32,18 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from ssmdp.artefacts import (
     MANIFEST_FILE,
-    MODEL_FILE,
     expect,
     load_ppo_policy,
     model_path,
     read_manifest,
+    save_sb3_artefact,
     victim_identity,
-    write_manifest,
 )
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import PPOSettings
 from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, write_json
-from ssmdp.ppo import SelectBest, build_ppo, learn
+from ssmdp.ppo import SelectBest, build_ppo, learn_and_record
 from ssmdp.rollout import Step, rollout
 from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import CheckpointError, Victim
@@ -296,18 +294,12 @@ def train_rate_gate(
         }
 
     def save(m) -> None:
-        atomic_save(out_dir / MODEL_FILE, m.save)
-        task_name, fingerprint = victim_identity(victim, "rate gate")
-        write_manifest(
+        save_sb3_artefact(
+            m,
             out_dir,
             "gate",
-            task_name,
-            victim.obs_dim,
-            victim.act_dim,
-            [MODEL_FILE],
-            policy=m.policy,
+            victim,
             observes=OBSERVES,
-            victim_sha256=fingerprint,
             adversary_sha256=adversary.sha256,
             q_sha256=q_sha256,
             epsilon=float(adversary.epsilon),
@@ -326,21 +318,10 @@ def train_rate_gate(
         save=save,
         include_start=True,
     )
-    t0 = time.perf_counter()
-    learn(
-        model,
-        run.timesteps,
-        select,
-        f"rate-gate@{task} {run.name}",
-        artefacts=[out_dir / MODEL_FILE, out_dir / MANIFEST_FILE],
-    )
-    wall = time.perf_counter() - t0
-    venv.close()
-    curve = pd.DataFrame(select.selection.curve)
+    trained = learn_and_record(model, run.timesteps, select, f"rate-gate@{task} {run.name}", out_dir)
+    kept = trained.kept
     costs = pd.DataFrame(select.costs, columns=["timesteps", "rollout_attack_rate", "attack_cost"])
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
     atomic_save(out_dir / "costs.csv", lambda p: costs.to_csv(p, index=False))
-    kept = curve.loc[curve["timesteps"] == select.selection.best_step].iloc[0]
     metrics = RateGateMetrics(
         target_rate=run.target_rate,
         seed=run.seed,
@@ -350,7 +331,7 @@ def train_rate_gate(
         within_tolerance=bool(kept["within_tolerance"]),
         best_timesteps=int(select.selection.best_step),
         final_cost=float(task_env.attack_cost),
-        wall_seconds=wall,
+        wall_seconds=trained.wall_seconds,
     )
     write_json(out_dir / "metrics.json", dict(metrics))
     return metrics

@@ -19,7 +19,6 @@ existing cluster when ``RAY_ADDRESS`` is set — so where they ran changes nothi
 
 from __future__ import annotations
 
-import os
 import shutil
 from collections.abc import Callable
 from functools import partial
@@ -52,6 +51,7 @@ from ssmdp.rate_gate import (
     train_rate_gate,
     within_tolerance,
 )
+from ssmdp.ray_tasks import gather, put, ray_session
 from ssmdp.rollout import Adversary, Gate, Step, rollout
 from ssmdp.sarsa import load_q, q_values
 from ssmdp.seeds import episode_seeds
@@ -337,30 +337,16 @@ def train_and_evaluate_gate(
 
 def run_all(task: str, params: Params, data_dir: str | Path, out_dir: str | Path) -> tuple[list, list]:
     """Searches, then gate trainings and evaluations, as Ray tasks; (thresholds, method runs)."""
-    import ray  # only the stage needs Ray; the gates and statistics above do not
-
     data_dir, out_dir = str(Path(data_dir).resolve()), Path(out_dir).resolve()
     targets = params.rates.targets
-    started = not ray.is_initialized()
-    if started:
-        # Workers' progress stays in Ray's own log files: the notebook shows the summaries below.
-        ray.init(
-            address=os.environ.get("RAY_ADDRESS"),
-            include_dashboard=False,
-            log_to_driver=False,
-            logging_level="ERROR",
-        )
-    try:
-
-        def remote(f):
-            return ray.remote(num_cpus=1, max_retries=0)(f).remote
-
-        searched = ray.get(
+    with ray_session(out_dir) as remote:
+        searched = gather(
             [
                 remote(search_threshold)(m, rho, task, params, data_dir)
                 for rho in targets
                 for m in THRESHOLD_METHODS
-            ]
+            ],
+            f"rates@{task} searches",
         )
         thresholds = [choice for choice, _ in searched]
         control = params.seeds.timing_control + CONTROL_GATE_SEED
@@ -372,7 +358,7 @@ def run_all(task: str, params: Params, data_dir: str | Path, out_dir: str | Path
         for choice, clone in searched:
             if clone is None:
                 continue
-            data = ray.put(clone["data"])
+            data = put(clone["data"])
             for seed in params.rates.gate.train_seeds:
                 run = gate_run(params, task, choice, clone["scale"], seed)
                 refs.append(
@@ -387,10 +373,7 @@ def run_all(task: str, params: Params, data_dir: str | Path, out_dir: str | Path
                     )
                 )
                 k += 1
-        runs = ray.get(refs)
-    finally:
-        if started:
-            ray.shutdown()
+        runs = gather(refs, f"rates@{task} evaluations and gates")
     return thresholds, runs
 
 

@@ -315,7 +315,14 @@ def load_q(
     it, a manifest beside the file is still checked if there is one. Every failure is a
     :class:`CheckpointError` naming the file.
     """
-    from ssmdp.artefacts import MANIFEST_FILE, expect, read_manifest, read_verified, victim_identity
+    from ssmdp.artefacts import (
+        MANIFEST_FILE,
+        expect,
+        read_file,
+        read_manifest,
+        read_verified,
+        victim_identity,
+    )
 
     path = Path(path)
     if victim is not None:
@@ -330,12 +337,7 @@ def load_q(
     elif (path.parent / MANIFEST_FILE).is_file():
         data = read_verified(path.parent, read_manifest(path.parent, "sarsa"), path.name)
     else:
-        if not path.is_file():
-            raise CheckpointError(f"Q-function checkpoint missing: {path}")
-        try:
-            data = path.read_bytes()
-        except OSError as err:
-            raise CheckpointError(f"cannot read {path}: {err}") from None
+        data = read_file(path, f"Q-function checkpoint missing: {path}")
     try:
         payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as err:  # UnpicklingError, RuntimeError, EOFError, OSError, BadZipFile, ...

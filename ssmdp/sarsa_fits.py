@@ -34,7 +34,7 @@ from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, read_json, write_json
 from ssmdp.layout import BETA_FILE, TaskDirs
 from ssmdp.rates import MethodRun, episode_table, evaluate_threshold, search_threshold
-from ssmdp.ray_tasks import ray_session
+from ssmdp.ray_tasks import gather, ray_session
 from ssmdp.sarsa import load_q, q_values
 from ssmdp.sarsa_training import BehaviourData, collect_behaviour, fit_sarsa
 from ssmdp.seeds import episode_seeds
@@ -141,21 +141,22 @@ def sarsa_fits_task(task: str, params: Params, data_dir: str | Path, out_dir: st
     adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
     data = collect_behaviour(task, params, victim, adversary)
     control = params.seeds.timing_control + CONTROL_GATE_SEED
-    with ray_session() as remote:
+    with ray_session(out_dir) as remote:
         # The diagnostic's branches (fit 0's TFA) run beside the fits: they do not depend on them.
         states_ref = remote(diagnostic_states_and_branches)(task, params, data_dir)
         metrics = [
             remote(_fit)(task, params, data_dir, data, k, str(dirs.sarsa_fit(k).resolve())) for k in fits
         ]
-        metrics = dict(zip(fits, _get(metrics), strict=True))
+        metrics = dict(zip(fits, gather(metrics, f"sarsa_fits@{task} fits"), strict=True))
         jobs = [(k, rho) for k in fits for rho in params.rates.targets]
-        done = _get(
+        done = gather(
             [
                 remote(_tfa_run)(task, params, data_dir, k, rho, control + 2 * j)
                 for j, (k, rho) in enumerate(jobs)
-            ]
+            ],
+            f"sarsa_fits@{task} TFA runs",
         )
-        states = _get([states_ref])[0]
+        states = gather([states_ref], f"sarsa_fits@{task} diagnostic branches")[0]
     thresholds = [choice for choice, _ in done]
     runs: list[MethodRun] = [run for _, run in done]
     diagnostic = diagnostic_by_fit(task, params, data_dir, fits, states)
@@ -166,9 +167,3 @@ def sarsa_fits_task(task: str, params: Params, data_dir: str | Path, out_dir: st
     atomic_save(out_dir / DIAGNOSTIC_FILE, lambda p: diagnostic.to_csv(p, index=False))
     write_json(out_dir / METRICS_FILE, {"task": task, "fits": {str(k): m for k, m in metrics.items()}})
     return diagnostic
-
-
-def _get(refs: list) -> list:
-    import ray
-
-    return ray.get(refs)

@@ -24,7 +24,10 @@ NOTEBOOKS = [
     "07_frontier",
     "09_rates",
     "10_burst_diagnostic",
+    "11_sarsa_fits",
 ]
+#: What one executed cell may print: a record is read, so a stage says what it did in a few lines.
+MAX_CELL_OUTPUT = 2_000
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +47,24 @@ def test_every_notebook_executed_without_error(pipeline):
         assert path.is_file(), name
         assert not notebook_errors(path), name
     assert not notebook_errors(pipeline / "executed" / "08_report.ipynb")
+
+
+def _printed(output) -> str:
+    if output.output_type == "stream":
+        return output.text
+    if output.output_type == "error":
+        return "\n".join(output.traceback)
+    return "".join(v for k, v in output.get("data", {}).items() if k.startswith("text/") and k != "text/html")
+
+
+@pytest.mark.slow
+def test_no_executed_cell_prints_more_than_a_few_lines(pipeline):
+    import nbformat
+
+    for path in sorted((pipeline / "executed").rglob("*.ipynb")):
+        for i, cell in enumerate(nbformat.read(path, as_version=4).cells):
+            printed = "".join(_printed(o) for o in cell.get("outputs", []))
+            assert len(printed) <= MAX_CELL_OUTPUT, (path.name, i, printed[:500])
 
 
 @pytest.mark.slow
