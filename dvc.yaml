@@ -30,6 +30,7 @@ stages:
         - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
+        - ssmdp/untrusted_pickle.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
@@ -100,6 +101,7 @@ stages:
         - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
+        - ssmdp/untrusted_pickle.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py

@@ -22,15 +22,10 @@ import numpy as np
 import pytest
 import torch
 
-from ssmdp import atla
-from ssmdp.atla import (
-    ForeignObject,
-    load_atla_attack,
-    load_atla_victim,
-    safe_pickle,
-    safe_torch_load,
-)
+from ssmdp import atla, untrusted_pickle
+from ssmdp.atla import load_atla_attack, load_atla_victim
 from ssmdp.attacks import OptimalAttack
+from ssmdp.untrusted_pickle import ForeignObject, safe_pickle, safe_torch_load
 from ssmdp.victim import CheckpointError, Victim
 
 from helpers import (
@@ -275,8 +270,9 @@ def _zip_bomb(path: Path, kind: str) -> Path:
         stream, crc = _deflated_zeros(BOMB_MIB)
         return _hand_made_zip(path, [*records, ("archive/data.pkl", stream, crc, BOMB_MIB << 20)])
     if kind == "many members":  # each within the per-member cap, 128 MiB in all
-        stream, crc = _deflated_zeros(atla.MAX_ZIP_MEMBER_BYTES >> 20)
-        members = [(f"archive/data/{i}", stream, crc, atla.MAX_ZIP_MEMBER_BYTES) for i in range(8)]
+        member_bytes = untrusted_pickle.MAX_ZIP_MEMBER_BYTES
+        stream, crc = _deflated_zeros(member_bytes >> 20)
+        members = [(f"archive/data/{i}", stream, crc, member_bytes) for i in range(8)]
         return _hand_made_zip(path, [*records, ("archive/data.pkl", stream, crc, 16 << 20), *members])
     # "lying header": declares 1 kB, with a CRC matching 1 kB of zeros, but holds 512 MiB of them
     stream, _ = _deflated_zeros(BOMB_MIB)
@@ -406,23 +402,23 @@ def test_a_strided_tensor_cannot_pose_as_a_huge_one(tmp_path):
 @pytest.mark.parametrize("legacy", [False, True], ids=["zip", "legacy"])
 def test_storages_are_capped(tmp_path, monkeypatch, legacy):
     path = _save({"w": torch.zeros(300)}, tmp_path / "m.pt", legacy)
-    monkeypatch.setattr(atla, "MAX_TENSOR_BYTES", 1000)
+    monkeypatch.setattr(untrusted_pickle, "MAX_TENSOR_BYTES", 1000)
     with pytest.raises(CheckpointError, match=r"refusing a (storage|tensor)"):
         safe_torch_load(path)
 
 
 def test_file_size_and_pickle_length_are_capped(tmp_path, monkeypatch):
     path = _save({"w": list(range(2000))}, tmp_path / "m.pt")
-    monkeypatch.setattr(atla, "MAX_PICKLE_OPS", 1000)
+    monkeypatch.setattr(untrusted_pickle, "MAX_PICKLE_OPS", 1000)
     with pytest.raises(CheckpointError, match="more than 1000 opcodes"):
         safe_torch_load(path)
-    monkeypatch.setattr(atla, "MAX_FILE_BYTES", 1000)
+    monkeypatch.setattr(untrusted_pickle, "MAX_FILE_BYTES", 1000)
     with pytest.raises(CheckpointError, match="larger than 1000 bytes"):
         safe_torch_load(path)
 
 
 def test_containers_are_capped(monkeypatch):
-    monkeypatch.setattr(atla, "MAX_CONTAINER_ITEMS", 10)
+    monkeypatch.setattr(untrusted_pickle, "MAX_CONTAINER_ITEMS", 10)
     with pytest.raises(CheckpointError, match="list of 11 items"):
         safe_pickle.loads(pickle.dumps({"x": list(range(11))}, protocol=2))
     assert safe_pickle.loads(pickle.dumps({"x": list(range(10))}, protocol=2)) == {"x": list(range(10))}
