@@ -154,7 +154,7 @@ def _start_weights(monkeypatch, params, root, out, start_from=None) -> dict:
         seen.update({k: v.clone() for k, v in model.policy.state_dict().items()})
         raise _Started  # nothing after the start is under test
 
-    monkeypatch.setattr(gate_training, "learn", stop_at_start)
+    monkeypatch.setattr(gate_training, "learn_and_record", stop_at_start)
     with pytest.raises(_Started):
         gate_training.train_gate(
             TASK, params, root / "victim", root / "adversary", out, start_from=start_from
