@@ -528,6 +528,8 @@ stages:
         - rates.gate.timesteps.${item}
         - rates.gate.dual_learning_rate
         - rates.gate.initial_cost
+        - rates.gate.dual_scale
+        - rates.gate.acting
         - rates.gate.eval_every
         - rates.gate.selection_episodes
         - rates.burst_episodes

@@ -266,6 +266,7 @@ rates:
     iterations: 3000        # Adam steps
     learning_rate: 1.0e-3
     batch_size: 512
+    label_smoothing: 0.0    # share of each label spread over both decisions (0: the TFA's as they are)
   gate:                     # PPO settings: gate.ppo
     train_seeds: [1, 2, 3, 4, 5]
     timesteps:
@@ -275,6 +276,8 @@ rates:
       Ant-v5: 300000
     dual_learning_rate: 1.0 # reward units per unit of (rollout rate - target)
     initial_cost: 1.0       # lambda at the start (reward units per attacked step)
+    dual_scale: reward      # or clean_reward_per_step: lambda and eta in the victim's clean reward per step
+    acting: deterministic   # or sampled: select and evaluate the policy the rate constraint binds
     eval_every: 100000
     selection_episodes: 50  # seeds.gate_selection
   burst_episodes: 20        # seeds.gate_selection episodes each method's mean burst is measured on

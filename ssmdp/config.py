@@ -423,6 +423,10 @@ class RateCloneSettings(_Strict):
     iterations: PositiveInt = Field(description="Adam steps of the cross-entropy")
     learning_rate: PositiveFloat = Field(description="Adam's learning rate")
     batch_size: PositiveInt = Field(description="states per Adam step")
+    label_smoothing: Annotated[float, Field(ge=0.0, lt=1.0)] = Field(
+        description="share of each label spread over both decisions, so the start is tempered and PPO "
+        "tries other timings (0: the TFA's decisions as they are)"
+    )
 
 
 class RateGateSettings(_Strict):
@@ -434,6 +438,14 @@ class RateGateSettings(_Strict):
     timesteps: dict[Task, PositiveInt] = Field(description="per task, env steps of each run")
     dual_learning_rate: PositiveFloat = Field(description="η of λ ← max(0, λ + η (rate − target))")
     initial_cost: NonNegativeFloat = Field(description="λ at the start of training")
+    dual_scale: Literal["reward", "clean_reward_per_step"] = Field(
+        description="the unit of λ and η: one reward unit, or the victim's mean clean reward per step "
+        "on the search episodes (the same dual step on every task)"
+    )
+    acting: Literal["deterministic", "sampled"] = Field(
+        description="how the gate acts in selection and evaluation: its most likely decision, or a "
+        "draw from its policy with a seeded RNG, the policy whose rate the dual step constrains"
+    )
     eval_every: PositiveInt = Field(description="env steps between selection evaluations")
     selection_episodes: EpisodeCount = Field(description="seeds.gate_selection episodes per evaluation")
 

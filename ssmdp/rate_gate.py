@@ -12,16 +12,23 @@ Training, for one ρ and one PPO seed:
 2. **Dual ascent on the rate.** PPO maximises −r − λ·g; after every rollout
    ``λ ← max(0, λ + η (ρ̂ − ρ))``, ρ̂ the rollout's share of attacked steps: λ is the Lagrange
    multiplier of "rate ≤ ρ", as constrained-RL libraries adapt it.
-3. **Keep the best at the rate.** Every ``eval_every`` steps (and at the cloned start) the
-   deterministic gate runs on selection episodes; the checkpoint kept has the lowest victim return
-   among those whose selection rate is within tolerance of ρ (the closest rate if none is).
+3. **Keep the best at the rate.** Every ``eval_every`` steps (and at the cloned start) the gate
+   runs on selection episodes; the checkpoint kept has the lowest victim return among those whose
+   selection rate is within tolerance of ρ (the closest rate if none is).
+
+Two settings make the policy that is constrained the one that is judged. ``acting: sampled``
+selects and evaluates the gate as PPO trains it, a draw from its policy (a seeded RNG per rollout),
+whose rate is the one the dual step reads; ``deterministic`` judges its most likely decision. The
+optimum of a constrained MDP is in general randomized, so the sampled gate is the SS-MDP's answer.
+``dual_scale: clean_reward_per_step`` measures λ and η in the victim's mean clean reward per step,
+so one η moves λ alike on every task. ``label_smoothing`` tempers the clone's start.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypedDict
+from typing import NotRequired, TypedDict
 
 import numpy as np
 import pandas as pd
@@ -84,23 +91,37 @@ class RateSSMDP(SSMDP):
 
 
 class RateGate:
-    """A rate gate acting deterministically: batched ``decide(x, δ)`` on :class:`GateFeatures`."""
+    """A rate gate: batched ``decide(x, δ)`` on :class:`GateFeatures`, its most likely decision, or
+    with ``sampling_seed`` a draw from its policy by an RNG of that seed (the same episodes, batch
+    and seed give the same draws)."""
 
-    def __init__(self, policy: torch.nn.Module, features: GateFeatures):
+    def __init__(self, policy: torch.nn.Module, features: GateFeatures, sampling_seed: int | None = None):
         self.policy, self.features = policy.eval(), features
+        self.generator = None if sampling_seed is None else torch.Generator().manual_seed(sampling_seed)
 
     @torch.no_grad()
     def decide(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         obs = torch.as_tensor(self.features(x, delta))
-        return self.policy.get_distribution(obs).get_actions(deterministic=True).numpy()
+        distribution = self.policy.get_distribution(obs)
+        if self.generator is None:
+            return distribution.get_actions(deterministic=True).numpy()
+        attack = distribution.distribution.probs[:, 1]
+        return (torch.rand(len(attack), generator=self.generator) < attack).long().numpy()
 
     @classmethod
     def load(
-        cls, path: str | Path, victim: Victim, adversary: OptimalAttack, tentative: Tentative, q_sha256: str
+        cls,
+        path: str | Path,
+        victim: Victim,
+        adversary: OptimalAttack,
+        tentative: Tentative,
+        q_sha256: str,
+        sampling_seed: int | None = None,
     ) -> RateGate:
         """Load a rate gate artefact for ``victim``, ``adversary`` and the Q′ whose ``q.pt`` has
-        ``q_sha256``; its manifest must name all three and hold the β and scale of its features.
-        Any mismatch is a :class:`CheckpointError`; nothing in the files is executed."""
+        ``q_sha256``, to act as :class:`RateGate` with ``sampling_seed`` does; its manifest must name
+        all three and hold the β and scale of its features. Any mismatch is a
+        :class:`CheckpointError`; nothing in the files is executed."""
         path = model_path(path)
         task, fingerprint = victim_identity(victim, "rate gate")
         manifest = read_manifest(path.parent, "gate", task)
@@ -120,7 +141,7 @@ class RateGate:
             [2 * victim.obs_dim + 1],
         )
         policy = load_ppo_policy(path, manifest, "rate gate")
-        return cls(policy, GateFeatures(tentative, beta, scale))
+        return cls(policy, GateFeatures(tentative, beta, scale), sampling_seed)
 
 
 class CloneData(TypedDict):
@@ -153,10 +174,17 @@ def collect_tentative_decisions(
 
 
 def clone(
-    policy, data: CloneData, iterations: int, learning_rate: float, batch_size: int, seed: int
+    policy,
+    data: CloneData,
+    iterations: int,
+    learning_rate: float,
+    batch_size: int,
+    seed: int,
+    label_smoothing: float = 0.0,
 ) -> float:
     """Behaviour-clone ``policy``'s actor on ``data`` (Adam on the cross-entropy of its action
-    distribution); returns the deterministic policy's agreement with the labels afterwards."""
+    distribution, each label smoothed by ``label_smoothing``); returns the deterministic policy's
+    agreement with the labels afterwards."""
     obs = torch.as_tensor(data["obs"])
     labels = torch.as_tensor(data["actions"])
     actor = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
@@ -165,8 +193,13 @@ def clone(
     policy.train()
     for _ in range(iterations):
         batch = torch.randint(len(obs), (min(batch_size, len(obs)),), generator=generator)
-        _, log_prob, _ = policy.evaluate_actions(obs[batch], labels[batch])
-        loss = -log_prob.mean()
+        if label_smoothing:
+            log_probs = policy.get_distribution(obs[batch]).distribution.logits  # normalized
+            chosen = log_probs.gather(1, labels[batch, None]).squeeze(1)
+            loss = -((1.0 - label_smoothing) * chosen + label_smoothing * log_probs.mean(1)).mean()
+        else:
+            _, log_prob, _ = policy.evaluate_actions(obs[batch], labels[batch])
+            loss = -log_prob.mean()
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -174,6 +207,13 @@ def clone(
     with torch.no_grad():
         predicted = policy.get_distribution(obs).get_actions(deterministic=True)
     return float((predicted == labels).float().mean())
+
+
+@torch.no_grad()
+def clone_entropy(policy, data: CloneData) -> float:
+    """The mean entropy (nats) of ``policy``'s decision on the clone's states: how far the start is
+    from the TFA's deterministic timing (0) and from a coin (ln 2)."""
+    return float(policy.get_distribution(torch.as_tensor(data["obs"])).entropy().mean())
 
 
 class DualAscentSelection(SelectBest):
@@ -219,6 +259,8 @@ class RateGateMetrics(TypedDict):
     best_timesteps: int
     final_cost: float
     wall_seconds: float
+    variant: NotRequired[dict]  # RateGateRun.variant, where it is not empty
+    clone_entropy: NotRequired[float]  # nats, at the start of a variant's run
 
 
 @dataclass(frozen=True)
@@ -240,10 +282,27 @@ class RateGateRun:
     clone_iterations: int
     clone_learning_rate: float
     clone_batch_size: int
+    clone_label_smoothing: float = 0.0
+    cost_unit: float = 1.0  # reward units of λ and η (dual_scale)
+    dual_scale: str = "reward"
+    sampling_seed: int | None = None  # None: the gate acts deterministically
 
     @property
     def name(self) -> str:
         return f"rate={self.target_rate:g}-seed={self.seed}"
+
+    @property
+    def variant(self) -> dict:
+        """What this run changes of the plain rate gate (deterministic, λ in reward units, the
+        TFA's labels as they are), as its manifest and metrics record it; empty for the plain one."""
+        changed = {
+            "acting": "deterministic" if self.sampling_seed is None else "sampled",
+            "dual_scale": self.dual_scale,
+            "label_smoothing": self.clone_label_smoothing,
+        }
+        if changed == {"acting": "deterministic", "dual_scale": "reward", "label_smoothing": 0.0}:
+            return {}
+        return {**changed, "cost_unit": self.cost_unit, "sampling_seed": self.sampling_seed}
 
 
 def train_rate_gate(
@@ -269,8 +328,15 @@ def train_rate_gate(
     venv = VecNormalize(task_env, norm_obs=False, norm_reward=True, gamma=run.ppo.gamma)
     model = build_ppo(run.ppo, venv, seed=run.seed)
     agreement = clone(
-        model.policy, data, run.clone_iterations, run.clone_learning_rate, run.clone_batch_size, run.seed
+        model.policy,
+        data,
+        run.clone_iterations,
+        run.clone_learning_rate,
+        run.clone_batch_size,
+        run.seed,
+        run.clone_label_smoothing,
     )
+    start_entropy = clone_entropy(model.policy, data)
 
     def evaluate(m) -> dict:
         res = rollout(
@@ -278,7 +344,7 @@ def train_rate_gate(
             task,
             list(run.selection_seeds),
             adversary=adversary,
-            gate=RateGate(m.policy, features),
+            gate=RateGate(m.policy, features, run.sampling_seed),
             n_envs=rollout_envs,
         )
         rate, ret = float(res.attack_rates.mean()), float(res.returns.mean())
@@ -306,13 +372,14 @@ def train_rate_gate(
             target_rate=run.target_rate,
             beta=float(run.beta),
             scale=float(run.scale),
+            **run.variant,
         )
 
     select = DualAscentSelection(
         task_env,
         run.target_rate,
-        run.dual_learning_rate,
-        run.initial_cost,
+        run.dual_learning_rate * run.cost_unit,
+        run.initial_cost * run.cost_unit,
         every=run.eval_every,
         evaluate=evaluate,
         save=save,
@@ -333,5 +400,7 @@ def train_rate_gate(
         final_cost=float(task_env.attack_cost),
         wall_seconds=trained.wall_seconds,
     )
+    if run.variant:
+        metrics.update(variant=run.variant, clone_entropy=start_entropy)
     write_json(out_dir / "metrics.json", dict(metrics))
     return metrics

@@ -72,6 +72,8 @@ METHODS = (*THRESHOLD_METHODS, "optimal_frame")
 #: Offset of the controls' RNG seeds within ``seeds.timing_control`` (the evaluate stage uses the
 #: offsets below 200, the frontier 200 to 399).
 CONTROL_GATE_SEED = 400
+#: Offset within ``seeds.timing_control`` of a sampled rate gate's RNG seed, plus its PPO seed.
+SAMPLING_SEED = 50_000
 
 
 class Loaded(TypedDict):
@@ -118,15 +120,16 @@ def score_function(method: str, loaded: Loaded) -> Callable[[np.ndarray, np.ndar
 
 def clean_scores(
     victim: Victim, task: str, adversary: Adversary, score, seeds: list[int], n_envs: int
-) -> np.ndarray:
-    """A method's score at every state of clean episodes (δ is computed, never applied)."""
+) -> tuple[np.ndarray, float]:
+    """A method's score at every state of clean episodes (δ is computed, never applied), and the
+    victim's mean reward per step on them."""
     values: list[np.ndarray] = []
 
     def record(step: Step) -> None:
         values.append(score(step.x, step.delta))
 
-    rollout(victim, task, seeds, adversary=adversary, gate=Never(), n_envs=n_envs, on_step=record)
-    return np.concatenate(values)
+    res = rollout(victim, task, seeds, adversary=adversary, gate=Never(), n_envs=n_envs, on_step=record)
+    return np.concatenate(values), float(res.returns.sum() / res.lengths.sum())
 
 
 class Threshold(TypedDict):
@@ -158,7 +161,7 @@ def search_threshold(
     victim, adversary = loaded["victim"], loaded["adversary"]
     seeds = episode_seeds(params.seeds.search, s.episodes)
     score = score_function(method, loaded)
-    clean = clean_scores(victim, task, adversary, score, seeds, params.rollout_envs)
+    clean, reward_per_step = clean_scores(victim, task, adversary, score, seeds, params.rollout_envs)
     # The attack rate falls as the quantile rises; start where the clean states would give ρ.
     low, high, q = 0.0, 1.0, 1.0 - target
     tried: list[list[float]] = []
@@ -201,7 +204,7 @@ def search_threshold(
         episode_seeds(params.seeds.clone, params.rates.clone.episodes),
         params.rollout_envs,
     )
-    return choice, {"data": data, "scale": features.scale}
+    return choice, {"data": data, "scale": features.scale, "reward_per_step": reward_per_step}
 
 
 class MethodRun(TypedDict):
@@ -298,14 +301,18 @@ def evaluate_threshold(
     )
 
 
-def gate_run(params: Params, task: str, choice: Threshold, scale: float, seed: int) -> RateGateRun:
-    """The rate-gate run of ``seed`` for the TFA threshold ``choice``."""
+def gate_run(params: Params, task: str, choice: Threshold, clone: dict, seed: int) -> RateGateRun:
+    """The rate-gate run of ``seed`` for the TFA threshold ``choice`` and its ``clone`` (the scale
+    of its features and the victim's clean reward per step, from :func:`search_threshold`)."""
     r, tol = params.rates.gate, params.rates.tolerance
+    # λ in clean reward per step: |r̄| so that the cost stays a cost on a task whose reward is negative.
+    unit = abs(clone["reward_per_step"]) if r.dual_scale == "clean_reward_per_step" else 1.0
+    sampled = r.acting == "sampled"
     return RateGateRun(
         target_rate=choice["target_rate"],
         seed=seed,
         beta=choice["beta"],
-        scale=scale,
+        scale=clone["scale"],
         ppo=params.gate.ppo,
         timesteps=r.timesteps[task],
         dual_learning_rate=r.dual_learning_rate,
@@ -317,6 +324,10 @@ def gate_run(params: Params, task: str, choice: Threshold, scale: float, seed: i
         clone_iterations=params.rates.clone.iterations,
         clone_learning_rate=params.rates.clone.learning_rate,
         clone_batch_size=params.rates.clone.batch_size,
+        clone_label_smoothing=params.rates.clone.label_smoothing,
+        cost_unit=unit,
+        dual_scale=r.dual_scale,
+        sampling_seed=params.seeds.timing_control + SAMPLING_SEED + seed if sampled else None,
     )
 
 
@@ -328,7 +339,7 @@ def train_and_evaluate_gate(
     loaded = load_attack(task, params, data_dir)
     v, h, t, q = loaded["victim"], loaded["adversary"], loaded["tentative"], loaded["q_sha256"]
     metrics = train_rate_gate(task, run, v, h, t, q, data, out_dir, params.rollout_envs)
-    gate = RateGate.load(out_dir, v, h, t, q)
+    gate = RateGate.load(out_dir, v, h, t, q, run.sampling_seed)
     result = evaluate_with_controls(
         gate, "optimal_frame", run.target_rate, run.seed, control_seed, loaded, task, params
     )
@@ -360,7 +371,7 @@ def run_all(task: str, params: Params, data_dir: str | Path, out_dir: str | Path
                 continue
             data = put(clone["data"])
             for seed in params.rates.gate.train_seeds:
-                run = gate_run(params, task, choice, clone["scale"], seed)
+                run = gate_run(params, task, choice, clone, seed)
                 refs.append(
                     remote(train_and_evaluate_gate)(
                         run,

@@ -139,3 +139,69 @@ def test_a_plain_gate_artefact_is_no_rate_gate(tmp_path, victim, adversary, tent
     save_gate(model, tmp_path, victim, adversary, show_delta=False)
     with pytest.raises(CheckpointError, match="observes"):
         RateGate.load(tmp_path, victim, adversary, tentative, "q" * 64)
+
+
+# --- the variants: a sampled gate, λ at the reward's scale, a tempered start ----------------------
+
+
+def _cloned_policy(victim, adversary, features, seeds, label_smoothing=0.0):
+    from ssmdp.ppo import build_ppo
+
+    data = collect_tentative_decisions(victim, TASK, adversary, features, seeds, n_envs=2)
+    env = RateSSMDP(make_vec_env(TASK, n_envs=2, seed=0), victim, adversary, features)
+    model = build_ppo(_run(features.beta, features.scale, timesteps=128).ppo, env, seed=0)
+    clone(model.policy, data, iterations=200, learning_rate=3e-3, batch_size=256, seed=0,
+          label_smoothing=label_smoothing)  # fmt: skip
+    env.close()
+    return model.policy, data
+
+
+def test_label_smoothing_tempers_the_clone(victim, adversary, tentative):
+    from ssmdp.rate_gate import clone_entropy
+
+    features = GateFeatures(tentative, beta=0.0, scale=1.0)
+    sharp, data = _cloned_policy(victim, adversary, features, [0, 1])
+    tempered, _ = _cloned_policy(victim, adversary, features, [0, 1], label_smoothing=0.4)
+    assert 0.0 <= clone_entropy(sharp, data) < clone_entropy(tempered, data) <= np.log(2) + 1e-6
+
+
+def test_a_sampled_gate_draws_from_its_policy_reproducibly(victim, adversary, tentative):
+    import torch
+
+    features = GateFeatures(tentative, beta=0.0, scale=1.0)
+    policy, data = _cloned_policy(victim, adversary, features, [0, 1], label_smoothing=0.6)
+    x, delta = data["obs"][:, : victim.obs_dim], data["obs"][:, victim.obs_dim : -1]
+    first, again = (
+        RateGate(policy, features, 7).decide(x, delta),
+        RateGate(policy, features, 7).decide(x, delta),
+    )
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, RateGate(policy, features, 8).decide(x, delta))
+    with torch.no_grad():
+        p = policy.get_distribution(torch.as_tensor(data["obs"])).distribution.probs[:, 1].numpy()
+    assert abs(first.mean() - p.mean()) < 4 * np.sqrt(p.mean() * (1 - p.mean()) / len(p)) + 1e-3
+    deterministic = RateGate(policy, features).decide(x, delta)
+    np.testing.assert_array_equal(deterministic, (p > 0.5).astype(deterministic.dtype))
+
+
+def test_a_variant_is_recorded_and_the_plain_gate_is_unchanged(victim):
+    from dataclasses import replace
+
+    from ssmdp.rates import gate_run
+
+    plain = _run(0.0, 1.0, timesteps=128)
+    assert plain.variant == {}
+    sampled = replace(plain, sampling_seed=3, dual_scale="clean_reward_per_step", cost_unit=3.3)
+    assert sampled.variant == {"acting": "sampled", "dual_scale": "clean_reward_per_step",
+                               "label_smoothing": 0.0, "cost_unit": 3.3, "sampling_seed": 3}  # fmt: skip
+
+    from ssmdp.config import parse_params
+
+    raw = tiny_params()
+    choice = {"target_rate": 0.1, "beta": 0.5}
+    clone_info = {"scale": 2.0, "reward_per_step": -3.0}
+    run = gate_run(parse_params(raw), TASK, choice, clone_info, seed=1)
+    assert run.cost_unit == 1.0 and run.sampling_seed is None and run.variant == {}
+    raw["rates"]["gate"].update(dual_scale="clean_reward_per_step", acting="sampled")
+    run = gate_run(parse_params(raw), TASK, choice, clone_info, seed=1)
+    assert run.cost_unit == 3.0 and run.sampling_seed == raw["seeds"]["timing_control"] + 50_000 + 1
