@@ -36,6 +36,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/victim.py
@@ -106,6 +107,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/victim.py
@@ -175,6 +177,7 @@ stages:
         - ssmdp/envs.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -233,6 +236,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -286,6 +290,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
@@ -355,6 +360,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
@@ -432,6 +438,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -500,6 +507,7 @@ stages:
         - ssmdp/ppo.py
         - ssmdp/rate_gate.py
         - ssmdp/rates.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
@@ -585,6 +593,7 @@ stages:
         - ssmdp/ibp.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
@@ -647,6 +656,7 @@ stages:
         - ssmdp/rate_gate.py
         - ssmdp/rates.py
         - ssmdp/ray_tasks.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/sarsa_fits.py
@@ -722,6 +732,7 @@ stages:
       - ssmdp/rates.py
       - ssmdp/rates_report.py
       - ssmdp/ray_tasks.py
+      - ssmdp/readings.py
       - ssmdp/report.py
       - ssmdp/rollout.py
       - ssmdp/sarsa.py

@@ -1,7 +1,8 @@
 """Write the stage notebooks from the cell sources below (their one source of truth).
 
 The notebooks are thin on purpose: a ``parameters`` cell for papermill, a few calls into ``ssmdp``,
-a plot, and a few sentences for the reader. Run ``python tools/make_notebooks.py`` after editing.
+a plot, a few sentences for the reader, and a last cell that reads the result in a sentence computed
+from the stage's metrics (``ssmdp.readings``). Run ``python tools/make_notebooks.py`` after editing.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
+from ssmdp import readings
 from ssmdp.atla_import import import_victim
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
@@ -81,6 +83,7 @@ atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))"
             """The learning curve is noisy between checkpoints (PPO on MuJoCo is), which is why the kept
 checkpoint is the best on the selection episodes rather than the last one.""",
         ),
+        ("code", "print(readings.victim(task, metrics))"),
     ],
     "02_adversary.ipynb": [
         (
@@ -117,6 +120,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
+from ssmdp import readings
 from ssmdp.adversary_training import train_adversary
 from ssmdp.atla_import import import_adversary
 from ssmdp.config import load_params
@@ -162,6 +166,7 @@ atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));
             """Lower is stronger. The random attack at the same ε is the control: if it hurt nearly as much
 as h, the victim would simply be fragile rather than attacked.""",
         ),
+        ("code", "print(readings.adversary(task, metrics))"),
     ],
     "03_robust_sarsa.ipynb": [
         (
@@ -196,6 +201,7 @@ Artefacts (`data/<task>/sarsa/`): `q.pt` (state dict + sizes), `manifest.json`, 
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 from ssmdp.sarsa_training import train_sarsa
@@ -241,6 +247,7 @@ attacked step there (return after π(x + δ) then the clean victim, against π(x
 victim; `sarsa.diagnostic`). The right panel is the fit on the victim's own clean states, which says
 nothing about how Q′ varies with its action input.""",
         ),
+        ("code", "print(readings.robust_sarsa(task, result.metrics))"),
     ],
     "04_tentative.ipynb": [
         (
@@ -266,6 +273,7 @@ Artefacts (`data/<task>/tentative/`): `sweep.csv`, `beta.json`, `sweep.png`.""",
 import matplotlib.pyplot as plt
 import seaborn as sns
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 from ssmdp.tentative import search_beta
@@ -298,6 +306,7 @@ ax.legend(fontsize=7)
 fig.tight_layout()
 atomic_save(out / "sweep.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));""",
         ),
+        ("code", "print(readings.tentative(task, choice))"),
     ],
     "05_gate.ipynb": [
         (
@@ -326,6 +335,7 @@ victim and the adversary it gates, by content hash), `metrics.json`, `curve.csv`
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.gate_training import train_gate
 from ssmdp.io import atomic_save
@@ -349,6 +359,7 @@ fig.legend(fontsize=7, loc="upper right")
 fig.tight_layout()
 atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));""",
         ),
+        ("code", "print(readings.gate(task, metrics))"),
     ],
     "07_frontier.ipynb": [
         (
@@ -384,6 +395,7 @@ Artefacts (`data/<task>/frontier/`): `points.csv`, `runs.csv`, `episodes.csv`, `
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.frontier import frontier_task
 from ssmdp.io import atomic_save
@@ -428,6 +440,7 @@ ax.legend(fontsize=7)
 fig.tight_layout()
 atomic_save(out / "frontier.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
         ),
+        ("code", "print(readings.frontier(task, points))"),
     ],
     "06_evaluate.ipynb": [
         (
@@ -462,6 +475,7 @@ import pandas as pd
 import seaborn as sns
 from IPython.display import display
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.evaluate import evaluate_task
 from ssmdp.io import atomic_save
@@ -485,6 +499,7 @@ ax.tick_params(axis="x", labelrotation=20, labelsize=7)
 fig.tight_layout()
 atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
         ),
+        ("code", "print(readings.evaluate(task, summary))"),
     ],
     "09_rates.ipynb": [
         (
@@ -524,6 +539,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, rates_task
@@ -580,6 +596,7 @@ plt.show()""",
 
 display(Markdown(reading(points, comparisons)))""",
         ),
+        ("code", "print(readings.rates(task, points, comparisons))"),
     ],
     "10_burst_diagnostic.ipynb": [
         (
@@ -610,7 +627,8 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
 
-from ssmdp.burst_diagnostic import burst_diagnostic_task
+from ssmdp import readings
+from ssmdp.burst_diagnostic import MIN_POSITIVES, burst_diagnostic_task
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 
@@ -641,6 +659,7 @@ plt.show()""",
 ]
 display(Markdown("**Reading.**\\n\\n" + "\\n".join(lines)))""",
         ),
+        ("code", "print(readings.burst_diagnostic(task, summary, MIN_POSITIVES))"),
     ],
     "11_sarsa_fits.ipynb": [
         (
@@ -672,6 +691,7 @@ Artefacts (`data/<task>/sarsa_fits/`): `fits/fit=<k>/` (as `sarsa/`: `q.pt`, `ma
 import pandas as pd
 from IPython.display import Markdown, display
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.layout import TaskDirs
 from ssmdp.rates import EPISODES_FILE
@@ -706,6 +726,7 @@ def reading(by_fit: pd.DataFrame) -> str:
 
 display(Markdown(reading(by_fit)))""",
         ),
+        ("code", "print(readings.sarsa_fits(task, diagnostic, by_fit))"),
     ],
     "08_report.ipynb": [
         (
@@ -729,7 +750,9 @@ Artefacts: `results/table1.{md,csv}`, `results/timing_gain.{md,csv}`, `results/f
 
 from IPython.display import Markdown, display
 
+from ssmdp import readings
 from ssmdp.config import load_params
+from ssmdp.io import read_json
 from ssmdp.report import write_report
 
 params = load_params(params_path)
@@ -798,6 +821,7 @@ diagnostic_md = burst_diagnostic_table(diagnostic, by_fit)
 atomic_save(Path(results_dir) / "burst_diagnostic.md", lambda p: p.write_text(diagnostic_md))
 display(Markdown(diagnostic_md))""",
         ),
+        ("code", 'print(readings.report(read_json(Path(results_dir) / "metrics.json"), versus))'),
     ],
 }
 
