@@ -37,6 +37,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/victim.py
@@ -108,6 +109,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/victim.py
@@ -177,6 +179,7 @@ stages:
         - ssmdp/envs.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -235,6 +238,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -288,6 +292,7 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
@@ -358,6 +363,7 @@ stages:
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
         - ssmdp/ray_tasks.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
@@ -435,6 +441,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -504,6 +511,7 @@ stages:
         - ssmdp/rate_gate.py
         - ssmdp/ray_tasks.py
         - ssmdp/rates.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
@@ -591,6 +599,7 @@ stages:
         - ssmdp/ibp.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
@@ -653,6 +662,7 @@ stages:
         - ssmdp/rate_gate.py
         - ssmdp/rates.py
         - ssmdp/ray_tasks.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/sarsa_fits.py
@@ -728,6 +738,7 @@ stages:
       - ssmdp/rates.py
       - ssmdp/rates_report.py
       - ssmdp/ray_tasks.py
+      - ssmdp/readings.py
       - ssmdp/report.py
       - ssmdp/rollout.py
       - ssmdp/sarsa.py
