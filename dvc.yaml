@@ -486,7 +486,7 @@ stages:
     do:
       cmd: >-
         python -m ssmdp.stage rates@${item} notebooks/09_rates.ipynb executed/${item}/09_rates.ipynb
-        -p task ${item} -p data_dir data/${item} -p out_dir data/${item}/rates
+        -p task ${item}
       deps:
         - notebooks/09_rates.ipynb
         - data/params.valid
@@ -578,8 +578,7 @@ stages:
     do:
       cmd: >-
         python -m ssmdp.stage burst_diagnostic@${item} notebooks/10_burst_diagnostic.ipynb
-        executed/${item}/10_burst_diagnostic.ipynb -p task ${item} -p data_dir data/${item}
-        -p out_dir data/${item}/burst_diagnostic
+        executed/${item}/10_burst_diagnostic.ipynb -p task ${item}
       deps:
         - notebooks/10_burst_diagnostic.ipynb
         - data/params.valid
@@ -631,8 +630,7 @@ stages:
     do:
       cmd: >-
         python -m ssmdp.stage sarsa_fits@${item} notebooks/11_sarsa_fits.ipynb
-        executed/${item}/11_sarsa_fits.ipynb -p task ${item} -p data_dir data/${item}
-        -p out_dir data/${item}/sarsa_fits
+        executed/${item}/11_sarsa_fits.ipynb -p task ${item}
       deps:
         - notebooks/11_sarsa_fits.ipynb
         - data/params.valid

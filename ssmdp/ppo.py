@@ -186,12 +186,12 @@ class SelectBest(BaseCallback):
             self.selection.best_score = row["score"]
             self.selection.best_step = row["timesteps"]
             self.save(self.model)
-        print(
-            f"[select] step {row['timesteps']:>9,}  return {row.get('return_mean', float('nan')):9.1f}  "
-            f"score {row['score']:10.1f} (lower is better)  "
-            f"best {self.selection.best_score:10.1f} @ {self.selection.best_step:,}",
-            flush=True,
-        )
+            # Only a new best is said: every evaluation is in the curve the stage saves and plots.
+            print(
+                f"[select] new best at {row['timesteps']:>9,} steps: return "
+                f"{row.get('return_mean', float('nan')):9.1f}, score {row['score']:10.1f} (lower is better)",
+                flush=True,
+            )
 
     def _on_training_end(self) -> None:
         if not self.selection.curve or self.selection.curve[-1]["timesteps"] != self.num_timesteps:

@@ -52,14 +52,14 @@ def ray_session(log_dir: str | Path | None = None) -> Iterator[Submit]:
 
 
 def gather(refs: Sequence[Any], what: str) -> list[Any]:
-    """``ray.get(refs)``, in their order, printing one line as each run finishes."""
+    """``ray.get(refs)``, in their order, printing a short line as each run finishes."""
     import ray
 
     t0, pending = time.perf_counter(), list(refs)
+    print(f"[ray] {what}: {len(refs)} runs", flush=True)
     while pending:
         _, pending = ray.wait(pending, num_returns=1)
-        done = len(refs) - len(pending)
-        print(f"[ray] {what}: {done}/{len(refs)} done after {time.perf_counter() - t0:,.0f} s", flush=True)
+        print(f"  {len(refs) - len(pending)}/{len(refs)} ({time.perf_counter() - t0:,.0f} s)", flush=True)
     return ray.get(list(refs))
 
 

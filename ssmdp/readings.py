@@ -286,3 +286,52 @@ def sarsa_fits(task: str, diagnostic: pd.DataFrame, by_fit: pd.DataFrame) -> str
             else "; no cell has enough targets for an AUC."
         )
     return text
+
+
+def rates_per_target(points: pd.DataFrame, comparisons: pd.DataFrame) -> str:
+    """The rates stage in detail (markdown): per target rate, every method's return and rate, the
+    methods that beat burst-matched random timing, and OFA − TFA with both of its intervals."""
+    lines = []
+    for rho, group in points.groupby("target_rate"):
+        parts = [f"{r.method} {_r(r.return_mean)} at {r.attack_rate:.3f}" for r in group.itertuples()]
+        beats = [r.method for r in group.itertuples() if r.burst_verdict == "below"]
+        versus = ""
+        pick = (comparisons["comparison"] == OFA_VS_TFA) & (comparisons["target_rate"] == rho)
+        for r in comparisons[pick].to_dict("records"):
+            versus = (
+                f" OFA − TFA {r['gain']:+,.0f}: bootstrap [{r['ci_low']:+,.0f}, {r['ci_high']:+,.0f}], "
+                f"t over seeds [{r['t_low']:+,.0f}, {r['t_high']:+,.0f}]; verdict: {r['verdict']} 0."
+            )
+        beaten = ", ".join(beats) if beats else "none"
+        lines.append(
+            f"- **ρ = {rho:g}**: {'; '.join(parts)}. Beat burst-matched random timing: {beaten}.{versus}"
+        )
+    return "**Reading.** Returns on the evaluation episodes (lower = more damage):\n\n" + "\n".join(lines)
+
+
+def sarsa_fits_per_rate(by_fit: pd.DataFrame) -> str:
+    """The sarsa_fits stage in detail (markdown): per target rate, the TFA's evaluation return for
+    each Q′ fit, their spread, and burst-matched random timing at that rate."""
+    lines = []
+    for rho, row in by_fit.iterrows():
+        returns = row["return"]
+        fits = ", ".join(f"fit {k}: {_r(v)}" for k, v in returns.items())
+        lines.append(
+            f"- ρ = {rho:g}: {fits} (spread {_r(returns.max() - returns.min())}); "
+            f"burst-matched random timing {_r(row['burst_return'].mean())}"
+        )
+    return "**Reading.** The TFA's return on the evaluation episodes, per Q′ fit:\n\n" + "\n".join(lines)
+
+
+def rates_overall(points: pd.DataFrame, comparisons: pd.DataFrame) -> str:
+    """The report's reading of the rates (markdown): over (task, target) pairs, where OFA − TFA's CI
+    lies, and at targets ≤ 0.2 how many runs of each method beat burst-matched random timing."""
+    tfa = comparisons[comparisons["comparison"] == OFA_VS_TFA]
+    low = points[points["target_rate"] <= 0.2]
+    beat = low.groupby("method")["burst_verdict"].apply(lambda v: f"{(v == 'below').sum()} of {len(v)}")
+    return (
+        f"**Reading.** Over {len(tfa)} (task, target rate) pairs the OFA does more damage than the TFA "
+        f"at {(tfa['verdict'] == 'below').sum()}, less at {(tfa['verdict'] == 'above').sum()}, and the CIs "
+        f"include 0 at {(tfa['verdict'] == 'includes').sum()}. At targets ≤ 0.2, runs that beat "
+        "burst-matched random timing (CI below 0): " + ", ".join(f"{m} {n}" for m, n in beat.items()) + "."
+    )

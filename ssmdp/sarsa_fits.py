@@ -33,6 +33,7 @@ from ssmdp.config import Params
 from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, read_json, write_json
 from ssmdp.layout import BETA_FILE, TaskDirs
+from ssmdp.rates import EPISODES_FILE as RATES_EPISODES_FILE
 from ssmdp.rates import MethodRun, episode_table, evaluate_threshold, search_threshold
 from ssmdp.ray_tasks import gather, ray_session
 from ssmdp.sarsa import load_q, q_values
@@ -167,3 +168,12 @@ def sarsa_fits_task(task: str, params: Params, data_dir: str | Path, out_dir: st
     atomic_save(out_dir / DIAGNOSTIC_FILE, lambda p: diagnostic.to_csv(p, index=False))
     write_json(out_dir / METRICS_FILE, {"task": task, "fits": {str(k): m for k, m in metrics.items()}})
     return diagnostic
+
+
+def tfa_returns_by_fit(dirs: TaskDirs, out_dir: str | Path) -> pd.DataFrame:
+    """Per target rate (rows) and Q′ fit (columns, fit 0 the rates stage's): the TFA's mean return,
+    attack rate and burst-matched control's return on the evaluation episodes."""
+    first = pd.read_csv(dirs.rates / RATES_EPISODES_FILE)
+    tfa = pd.concat([first[first["method"] == "tentative_frame"], pd.read_csv(Path(out_dir) / EPISODES_FILE)])
+    columns = ["return", "attack_rate", "burst_return"]
+    return tfa.groupby(["target_rate", "seed"])[columns].mean().unstack("seed")

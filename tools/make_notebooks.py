@@ -527,8 +527,8 @@ record), `episodes.csv`, `points.csv`, `comparisons.csv` (OFA − TFA, OFA − a
 `gates/<run>/`, `rates.png`.""",
         ),
         task_parameters(
-            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/ and sarsa/',
-            'out_dir = "data/Hopper-v5/rates"',
+            "data_dir = None  # default: data/<task>; reads victim/, adversary/ and sarsa/",
+            "out_dir = None  # default: data/<task>/rates",
             "dpi = 120",
         ),
         (
@@ -545,12 +545,14 @@ from ssmdp.io import atomic_save
 from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, rates_task
 
 params = load_params(params_path)
-out = Path(out_dir)
-points = rates_task(task, params, Path(data_dir), out)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "rates")
+points = rates_task(task, params, data, out)
 comparisons = pd.read_csv(out / COMPARISONS_FILE)
 shown = "method target_rate attack_rate return_mean ci_low ci_high iid_gain iid_verdict burst_gain"
 display(points[[*shown.split(), "burst_verdict", "mean_burst", "fall_rate"]].round(3))
-display(comparisons.drop(columns=["per_seed", "p_more_damage"]).round(1))""",
+versus = comparisons.drop(columns=["per_seed", "p_more_damage"]).set_index(["comparison", "target_rate"])
+display(versus.round(1))  # the index keeps ρ = 0.05 as it is""",
         ),
         (
             "code",
@@ -576,25 +578,7 @@ plt.show()""",
         ),
         (
             "code",
-            """def reading(points: pd.DataFrame, comparisons: pd.DataFrame) -> str:
-    lines = []
-    for rho, group in points.groupby("target_rate"):
-        parts = [f"{r.method} {r.return_mean:,.0f} at {r.attack_rate:.3f}" for r in group.itertuples()]
-        beats = [r.method for r in group.itertuples() if r.burst_verdict == "below"]
-        versus = ""
-        pick = comparisons["comparison"] == "optimal_frame - tentative_frame"
-        for r in comparisons[pick & (comparisons["target_rate"] == rho)].to_dict("records"):
-            versus = (
-                f" OFA − TFA {r['gain']:+,.0f}: bootstrap [{r['ci_low']:+,.0f}, {r['ci_high']:+,.0f}], "
-                f"t over seeds [{r['t_low']:+,.0f}, {r['t_high']:+,.0f}]; verdict: {r['verdict']} 0."
-            )
-        beaten = ", ".join(beats) if beats else "none"
-        said = "; ".join(parts)
-        lines.append(f"- **ρ = {rho:g}**: {said}. Beat burst-matched random timing: {beaten}.{versus}")
-    return "**Reading.** Returns on the evaluation episodes (lower = more damage):\\n\\n" + "\\n".join(lines)
-
-
-display(Markdown(reading(points, comparisons)))""",
+            "display(Markdown(readings.rates_per_target(points, comparisons)))",
         ),
         ("code", "print(readings.rates(task, points, comparisons))"),
     ],
@@ -615,8 +599,8 @@ Artefacts (`data/<task>/burst_diagnostic/`): `summary.csv` (one row per k and H)
 `auc.png`.""",
         ),
         task_parameters(
-            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/, sarsa/ and tentative/',
-            'out_dir = "data/Hopper-v5/burst_diagnostic"',
+            "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/ and tentative/",
+            "out_dir = None  # default: data/<task>/burst_diagnostic",
             "dpi = 120",
         ),
         (
@@ -633,8 +617,9 @@ from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 
 params = load_params(params_path)
-out = Path(out_dir)
-summary = burst_diagnostic_task(task, params, Path(data_dir), out)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "burst_diagnostic")
+summary = burst_diagnostic_task(task, params, data, out)
 display(summary.round(3))""",
         ),
         (
@@ -681,8 +666,8 @@ Artefacts (`data/<task>/sarsa_fits/`): `fits/fit=<k>/` (as `sarsa/`: `q.pt`, `ma
 `timing.csv`, `metrics.json`), `thresholds.json`, `episodes.csv`, `diagnostic.csv`, `metrics.json`.""",
         ),
         task_parameters(
-            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/, sarsa/, tentative/ and rates/',
-            'out_dir = "data/Hopper-v5/sarsa_fits"',
+            "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/, tentative/, rates/",
+            "out_dir = None  # default: data/<task>/sarsa_fits",
         ),
         (
             "code",
@@ -694,37 +679,19 @@ from IPython.display import Markdown, display
 from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.layout import TaskDirs
-from ssmdp.rates import EPISODES_FILE
-from ssmdp.sarsa_fits import EPISODES_FILE as FIT_EPISODES_FILE
-from ssmdp.sarsa_fits import sarsa_fits_task
+from ssmdp.sarsa_fits import sarsa_fits_task, tfa_returns_by_fit
 
 params = load_params(params_path)
-out = Path(out_dir)
-diagnostic = sarsa_fits_task(task, params, Path(data_dir), out)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "sarsa_fits")
+diagnostic = sarsa_fits_task(task, params, data, out)
 display(diagnostic.round(3))""",
         ),
         (
             "code",
-            """first = pd.read_csv(TaskDirs(Path(data_dir)).rates / EPISODES_FILE)
-tfa = pd.concat([first[first["method"] == "tentative_frame"], pd.read_csv(out / FIT_EPISODES_FILE)])
-columns = ["return", "attack_rate", "burst_return"]
-by_fit = tfa.groupby(["target_rate", "seed"])[columns].mean().unstack("seed")
+            """by_fit = tfa_returns_by_fit(TaskDirs(data), out)
 display(by_fit.round(3))
-
-
-def reading(by_fit: pd.DataFrame) -> str:
-    lines = []
-    for rho, row in by_fit.iterrows():
-        returns = row["return"]
-        fits = ", ".join(f"fit {k}: {v:,.0f}" for k, v in returns.items())
-        lines.append(
-            f"- ρ = {rho:g}: {fits} (spread {returns.max() - returns.min():,.0f}); "
-            f"burst-matched random timing {row['burst_return'].mean():,.0f}"
-        )
-    return "**Reading.** The TFA's return on the evaluation episodes, per Q′ fit:\\n\\n" + "\\n".join(lines)
-
-
-display(Markdown(reading(by_fit)))""",
+display(Markdown(readings.sarsa_fits_per_rate(by_fit)))""",
         ),
         ("code", "print(readings.sarsa_fits(task, diagnostic, by_fit))"),
     ],
@@ -786,16 +753,7 @@ display(Markdown(rates_md))""",
 
 points = pd.read_csv(Path(results_dir) / "rates.csv")
 versus = pd.read_csv(Path(results_dir) / "rates_comparisons.csv")
-tfa = versus[versus["comparison"] == "optimal_frame - tentative_frame"]
-low = points[points["target_rate"] <= 0.2]
-beat = low.groupby("method")["burst_verdict"].apply(lambda v: f"{(v == 'below').sum()} of {len(v)}")
-reading = (
-    f"**Reading.** Over {len(tfa)} (task, target rate) pairs the OFA does more damage than the TFA at "
-    f"{(tfa['verdict'] == 'below').sum()}, less at {(tfa['verdict'] == 'above').sum()}, and the CIs "
-    f"include 0 at {(tfa['verdict'] == 'includes').sum()}. At targets ≤ 0.2, runs that beat "
-    "burst-matched random timing (CI below 0): " + ", ".join(f"{m} {n}" for m, n in beat.items()) + "."
-)
-display(Markdown(reading))""",
+display(Markdown(readings.rates_overall(points, versus)))""",
         ),
         (
             "md",
