@@ -89,11 +89,17 @@ def tiny_params(raw: dict[str, Any], tasks: str | Sequence[str] = "Hopper-v5") -
         raw["rates"].update(
             tasks=list(tasks),
             targets=[0.1, 0.5],
+            search={"episodes": 2, "iterations": 2},
+            # What the tiny run does not shrink (the clone's label smoothing) stays as params.yaml sets it.
+            clone={
+                "episodes": 1,
+                "iterations": 20,
+                "learning_rate": 1e-3,
+                "batch_size": 64,
+                **{k: v for k, v in raw["rates"]["clone"].items() if k == "label_smoothing"},
+            },
             burst_episodes=1,
         )
-        # Updated, not replaced: what the tiny run does not shrink stays as params.yaml sets it.
-        raw["rates"]["search"].update(episodes=2, iterations=2)
-        raw["rates"]["clone"].update(episodes=1, iterations=20, learning_rate=1e-3, batch_size=64)
         raw["rates"]["gate"].update(
             train_seeds=[1, 2], timesteps={t: 256 for t in tasks}, eval_every=128, selection_episodes=2
         )
