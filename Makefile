@@ -23,8 +23,10 @@ $(VENV)/.installed: environment.lock pyproject.toml
 	$(VENV)/bin/pip install --quiet --no-deps -e .
 	touch $@
 
-# dvc.yaml's first stage, check_params, refuses an invalid params.yaml before any stage runs.
+# The params first, in seconds; dvc.yaml's first stage, check_params, refuses them again for a plain
+# `dvc repro`.
 repro: $(VENV)/.installed
+	python -m ssmdp.stage --check-params params.yaml
 	dvc repro
 
 test: $(VENV)/.installed

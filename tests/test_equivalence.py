@@ -26,7 +26,10 @@ def test_timings_may_differ_results_may_not(tmp_path):
     assert same_file(a, c) == "its values differ"
     (tmp_path / "x.csv").write_text("a,b\n1,2\n")
     (tmp_path / "y.csv").write_text("a,b\n1,3\n")
-    assert same_file(tmp_path / "x.csv", tmp_path / "y.csv") == "its bytes differ"
+    assert same_file(tmp_path / "x.csv", tmp_path / "y.csv") == "its values differ"
+    (tmp_path / "x.txt").write_text("1")
+    (tmp_path / "y.txt").write_text("2")
+    assert same_file(tmp_path / "x.txt", tmp_path / "y.txt") == "its bytes differ"
 
 
 def test_a_model_zip_is_compared_without_its_machine_description(tmp_path):
@@ -36,7 +39,11 @@ def test_a_model_zip_is_compared_without_its_machine_description(tmp_path):
             z.writestr("data", data)
         return tmp_path / name
 
-    a, b, c = write("a.zip", "host a", "{}"), write("b.zip", "host b", "{}"), write("c.zip", "host a", "{1}")
+    a, b, c = (
+        write("a.zip", "host a", '{"n": 1}'),
+        write("b.zip", "host b", '{"n": 1}'),
+        write("c.zip", "host a", '{"n": 2}'),
+    )
     assert same_file(a, b) is None
     assert same_file(a, c) == "member data differs"
 
