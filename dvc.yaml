@@ -33,6 +33,7 @@ stages:
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
@@ -103,6 +104,7 @@ stages:
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
@@ -175,6 +177,7 @@ stages:
         - ssmdp/envs.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -283,6 +286,7 @@ stages:
         - ssmdp/gate_training.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py

@@ -44,6 +44,8 @@ from settings import FULL, QUICK, REPO, RSS_KINDS, SCRATCH
 from stages import stage_child, stage_params
 from throughput import measure_2core, measure_eval_vs_raw, measure_raw, measure_train, victim_ppo
 
+from ssmdp.layout import BENCHMARK_JSON, BENCHMARK_MD, BENCHMARK_PARTIAL_JSON
+
 
 def check_full_settings() -> None:
     """--quick runs tiny sizes; this at least loads every full-size setting and artefact it would use."""
@@ -104,16 +106,16 @@ def main() -> None:
         }
     except BaseException:
         # Whatever was measured before the failure is kept, beside (never instead of) the results.
-        partial = out_dir / "results.partial.json"
+        partial = out_dir / BENCHMARK_PARTIAL_JSON
         partial.write_text(json.dumps(r, indent=2) + "\n")
         log(f"failed; what was measured is in {partial}")
         raise
     r["machine"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
     r["bench_wall_s"] = time.perf_counter() - t0
     r["targets"] = [{"figure": f, "measured": v, "target": t, "verdict": d} for f, v, t, d in headline(r)]
-    (out_dir / "results.json").write_text(json.dumps(r, indent=2) + "\n")
-    (out_dir / "results.md").write_text(markdown(r))
-    log(f"wrote {out_dir}/results.json and results.md in {r['bench_wall_s']:.0f} s")
+    (out_dir / BENCHMARK_JSON).write_text(json.dumps(r, indent=2) + "\n")
+    (out_dir / BENCHMARK_MD).write_text(markdown(r))
+    log(f"wrote {out_dir}/{BENCHMARK_JSON} and {BENCHMARK_MD} in {r['bench_wall_s']:.0f} s")
     print("\n".join(markdown(r).split("\n## ")[0].splitlines()[2:]))
 
 

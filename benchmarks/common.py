@@ -14,6 +14,8 @@ from pathlib import Path
 
 from settings import DATA, REPO
 
+from ssmdp import layout
+
 # ssmdp's other modules, torch, SB3 and Ray are imported where they are used: a stage child (peak
 # RSS) must load only what its stage loads.
 
@@ -22,7 +24,7 @@ from settings import DATA, REPO
 def paper_params():
     from ssmdp.config import load_params
 
-    return load_params(REPO / "params.yaml")
+    return load_params(REPO / layout.PARAMS_FILE)
 
 
 def with_updates(params, updates: dict):
@@ -87,9 +89,10 @@ def attack(task: str):
     from ssmdp.victim import Victim
 
     p = paper_params()
-    victim = Victim.load(DATA / task / "victim", task)
-    adversary = OptimalAttack.load(DATA / task / "adversary", p.epsilon[task], victim)
-    gate = LearnedGate.load(DATA / task / "gate", victim, p.gate.show_delta, adversary)
+    dirs = layout.TaskDirs.of(task, DATA)
+    victim = Victim.load(dirs.victim, task)
+    adversary = OptimalAttack.load(dirs.adversary, p.epsilon[task], victim)
+    gate = LearnedGate.load(dirs.gate, victim, p.gate.show_delta, adversary)
     return victim, adversary, gate
 
 

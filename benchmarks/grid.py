@@ -14,6 +14,8 @@ import numpy as np
 from common import interleaved, log, median, paper_params, with_updates
 from settings import DATA, ONE_TASK, QUICK_GATE_PPO, RAY_WORKERS, SCRATCH, Sizes
 
+from ssmdp import layout
+
 # --------------------------------------------------------------------------------- 5. the gate grid
 
 
@@ -56,7 +58,7 @@ def run_sequential(p, out_dir: Path) -> tuple[list[dict], list[dict]]:
         t0 = time.perf_counter()
         res = train_and_evaluate(ONE_TASK, p, str(DATA / ONE_TASK), run, str(out_dir / run.name))
         wall = time.perf_counter() - t0
-        curve = pd.read_csv(out_dir / run.name / "curve.csv")
+        curve = pd.read_csv(out_dir / run.name / layout.CURVE_FILE)
         results.append(res)
         # learn() = selection checks + training; the rest = loading, set-up, final evaluation.
         parts.append(
@@ -154,7 +156,7 @@ def project_frontier(grid: dict) -> dict:
     per_run, speedup = grid["per_run"], grid["speedup"]
 
     def recorded_s_per_step(task: str) -> float | None:
-        path = DATA / task / "gate" / "metrics.json"
+        path = layout.TaskDirs.of(task, DATA).gate / layout.METRICS_FILE
         if not path.is_file():
             return None
         m = json.loads(path.read_text())

@@ -28,6 +28,8 @@ from settings import (
     Sizes,
 )
 
+from ssmdp import layout
+
 # -------------------------------------------------------------------------------------- 6. growth
 
 
@@ -114,11 +116,11 @@ def stage_records() -> list[dict]:
     rows = []
     items = [(kind, task, f"{task}/{nb}") for task in paper_params().tasks for kind, nb in NOTEBOOKS.items()]
     for kind, task, nb in [*items, ("report", None, "08_report")]:
-        path = REPO / "executed" / f"{nb}.ipynb"
+        path = REPO / layout.EXECUTED / f"{nb}.ipynb"
         if not path.is_file():
             continue
         pm = json.loads(path.read_text())["metadata"].get("papermill", {})
-        metrics_path = DATA / task / kind / "metrics.json" if task else None
+        metrics_path = getattr(layout.TaskDirs.of(task, DATA), kind) / layout.METRICS_FILE if task else None
         metrics = json.loads(metrics_path.read_text()) if metrics_path and metrics_path.is_file() else {}
         rows.append(
             {
@@ -196,7 +198,12 @@ def measure_peak_rss(s: Sizes) -> dict:
 def report_inputs_missing() -> list[str]:
     paths = []
     for task in paper_params().frame_attack_tasks:
-        for name in ("evaluate/summary.json", "evaluate/curves.csv", "frontier/points.csv"):
-            if not (DATA / task / name).is_file():
-                paths.append(f"data/{task}/{name}")
+        dirs = layout.TaskDirs.of(task, DATA)
+        for path in (
+            dirs.evaluate / layout.SUMMARY_FILE,
+            dirs.evaluate / layout.CURVES_FILE,
+            dirs.frontier / layout.POINTS_FILE,
+        ):
+            if not path.is_file():
+                paths.append(str(path.relative_to(REPO)))
     return paths

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from settings import ONE_TASK, TARGETS
 
+from ssmdp.layout import METRICS_FILE
+
 
 def verdict(key: str, value: float | None) -> str:
     """ "met", or by what factor the figure falls short of its target."""
@@ -217,7 +219,7 @@ def md_growth(r: dict) -> str:
         "timing keys of its metrics.json), and how many other recorded stages ran at the same time. "
         "Whether other jobs shared the cores is recorded nowhere: these are not idle-machine figures.",
         "",
-        table(["stage", "notebook s", "metrics.json", "overlapping stages"], records),
+        table(["stage", "notebook s", METRICS_FILE, "overlapping stages"], records),
         "",
         f"Peak RSS of each stage kind ({ONE_TASK}): a short version of the stage's core function in a "
         "process of its own (PPO stages cut to a few thousand steps, Robust Sarsa to 500 iterations on "

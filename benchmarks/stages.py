@@ -9,6 +9,8 @@ from pathlib import Path
 from common import paper_params, with_updates
 from settings import DATA, FULL, HWM_MARK, ONE_TASK, REPO, SCRATCH
 
+from ssmdp import layout
+
 
 def vm_hwm_kb() -> int:
     """This process's peak resident set size (kB), from /proc/self/status."""
@@ -29,7 +31,7 @@ def stage_params(kind: str, quick: bool):
 
     t, n, p = ONE_TASK, FULL.stage_steps, paper_params()
     if quick:
-        return parse_params(tiny_params(yaml.safe_load((REPO / "params.yaml").read_text()), t))
+        return parse_params(tiny_params(yaml.safe_load((REPO / layout.PARAMS_FILE).read_text()), t))
     short = {
         "victim": {f"victim.timesteps.{t}": n, "victim.eval_every": n},
         "adversary": {
@@ -54,6 +56,7 @@ def stage_child(kind: str, quick: bool) -> None:
     out = SCRATCH / "stage-out" / kind
     shutil.rmtree(out, ignore_errors=True)
     data = DATA / t
+    dirs = layout.TaskDirs(data)
     if kind == "victim":
         from ssmdp.victim_training import train_victim
 
@@ -61,11 +64,11 @@ def stage_child(kind: str, quick: bool) -> None:
     elif kind == "adversary":
         from ssmdp.adversary_training import train_adversary
 
-        train_adversary(t, p, data / "victim", out)
+        train_adversary(t, p, dirs.victim, out)
     elif kind == "sarsa":
         from ssmdp.sarsa_training import train_sarsa
 
-        train_sarsa(t, p, data / "victim", data / "adversary", out)
+        train_sarsa(t, p, dirs.victim, dirs.adversary, out)
     elif kind == "tentative":
         from ssmdp.tentative import search_beta
 
@@ -73,7 +76,7 @@ def stage_child(kind: str, quick: bool) -> None:
     elif kind == "gate":
         from ssmdp.gate_training import train_gate
 
-        train_gate(t, p, data / "victim", data / "adversary", out)
+        train_gate(t, p, dirs.victim, dirs.adversary, out)
     elif kind == "frontier_run":
         from ssmdp.frontier import FrontierRun, train_and_evaluate
 
@@ -86,5 +89,5 @@ def stage_child(kind: str, quick: bool) -> None:
     elif kind == "report":
         from ssmdp.report import write_report
 
-        write_report(p, DATA, out, REPO / "references" / "paper_table1.csv")
+        write_report(p, DATA, out, REPO / layout.REFERENCES / layout.PAPER_TABLE1_FILE)
     print(f"{HWM_MARK} {vm_hwm_kb()}", flush=True)

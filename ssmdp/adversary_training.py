@@ -20,11 +20,12 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from ssmdp.artefacts import MODEL_FILE, policy_spec
+from ssmdp.artefacts import policy_spec
 from ssmdp.attacks import OptimalAttack, evaluate_adversary, write_adversary_manifest
 from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save
+from ssmdp.layout import CURVE_FILE, MODEL_FILE
 from ssmdp.mdp import SAMDP, TerminationPenalty
 from ssmdp.ppo import SelectBest, build_ppo, learn, with_overrides
 from ssmdp.rollout import rollout
@@ -113,7 +114,7 @@ def train_adversary(task: str, params: Params, victim_dir: str | Path, out_dir: 
         write_adversary_manifest(out_dir, task, victim, eps, specs[kept])
     wall = time.perf_counter() - t0
     curve = pd.concat(curves, ignore_index=True)
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+    atomic_save(out_dir / CURVE_FILE, lambda p: curve.to_csv(p, index=False))
 
     record = {
         "scan": runs,

@@ -46,11 +46,8 @@ import numpy as np
 import torch
 
 from ssmdp.io import atomic_save, write_json
+from ssmdp.layout import MANIFEST_FILE, MODEL_FILE, NORMALIZER_FILE
 
-MODEL_FILE = "model.zip"
-NORMALIZER_FILE = "normalizer.npz"
-MANIFEST_FILE = "manifest.json"
-Q_FILE = "q.pt"
 #: The entry of SB3's ``model.zip`` holding the policy's state dict (``BaseAlgorithm.save``).
 POLICY_ENTRY = "policy.pth"
 

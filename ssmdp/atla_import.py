@@ -35,6 +35,7 @@ from ssmdp.attacks import OptimalAttack, evaluate_adversary, write_adversary_man
 from ssmdp.config import AtlaSource, Params
 from ssmdp.envs import check_task, make_env
 from ssmdp.io import atomic_save, write_json
+from ssmdp.layout import CURVE_FILE, METRICS_FILE
 from ssmdp.mdp import SAMDP
 from ssmdp.rollout import rollout
 from ssmdp.seeds import episode_seeds
@@ -134,7 +135,7 @@ def import_victim(task: str, params: Params, source: AtlaSource, out_dir: str | 
     wall = time.perf_counter() - t0
     sel = selection.summary()
     curve = _selection_curve(-sel["mean"], sel, wall)
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+    atomic_save(out_dir / CURVE_FILE, lambda p: curve.to_csv(p, index=False))
     metrics = {
         "task": task,
         "source": f"atla: {path.name} (the victim embedded in it)",
@@ -148,7 +149,7 @@ def import_victim(task: str, params: Params, source: AtlaSource, out_dir: str | 
         "wall_seconds": wall,
         "conversion_max_abs_diff": {"x": x_diff, "action": a_diff},
     }
-    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / METRICS_FILE, metrics)
     return metrics
 
 
@@ -194,7 +195,7 @@ def import_adversary(
     sel = rollout(victim, task, sel_seeds, adversary=copy, n_envs=params.rollout_envs).summary()
     wall = time.perf_counter() - t0
     curve = _selection_curve(sel["mean"], sel, wall, run=0)
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+    atomic_save(out_dir / CURVE_FILE, lambda p: curve.to_csv(p, index=False))
     source_name = f"atla: {path.name}"
     run = {
         "run": 0,

@@ -70,15 +70,8 @@ class OptimalAttack:
         Args:
             victim: the victim it will attack, as :meth:`Victim.load` returns it.
         """
-        from ssmdp.artefacts import (
-            MANIFEST_FILE,
-            MODEL_FILE,
-            CheckpointError,
-            expect,
-            load_ppo_policy,
-            read_manifest,
-            victim_identity,
-        )
+        from ssmdp.artefacts import CheckpointError, expect, load_ppo_policy, read_manifest, victim_identity
+        from ssmdp.layout import MANIFEST_FILE, MODEL_FILE
         from ssmdp.victim import SB3Actor
 
         directory = Path(directory)
@@ -116,7 +109,8 @@ def write_adversary_manifest(
         victim: the victim it was trained against (loaded with :meth:`Victim.load`).
         policy: the SB3 policy in that ``model.zip``, or its :func:`~ssmdp.artefacts.policy_spec`.
     """
-    from ssmdp.artefacts import MODEL_FILE, victim_identity, write_manifest
+    from ssmdp.artefacts import victim_identity, write_manifest
+    from ssmdp.layout import MODEL_FILE
 
     victim_task, fingerprint = victim_identity(victim, "adversary")
     if task != victim_task:
@@ -153,6 +147,7 @@ def evaluate_adversary(task: str, params, victim: Victim, out_dir: Path, record:
     :class:`RandomAttack` and under it, and write ``metrics.json``: those results, then ``record``
     (how the adversary was made). Returns it."""
     from ssmdp.io import write_json
+    from ssmdp.layout import METRICS_FILE
     from ssmdp.rollout import rollout
     from ssmdp.seeds import episode_seeds
 
@@ -177,5 +172,5 @@ def evaluate_adversary(task: str, params, victim: Victim, out_dir: Path, record:
             **record,
         }
     )
-    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / METRICS_FILE, metrics)
     return metrics

@@ -26,8 +26,6 @@ from ssmdp.gates import Tentative
 from ssmdp.rollout import Adversary
 from ssmdp.victim import Victim
 
-#: The stage's folder under ``data/<task>/`` (``dvc.yaml`` passes it to the stage).
-FOLDER = "burst_diagnostic"
 #: Fewest target states a (burst, horizon) cell needs before its AUC is reported.
 MIN_POSITIVES = 20
 
@@ -176,10 +174,9 @@ def burst_diagnostic_task(task: str, params, data_dir, out_dir) -> pd.DataFrame:
 
     import torch
 
-    from ssmdp.artefacts import Q_FILE
     from ssmdp.attacks import OptimalAttack
     from ssmdp.io import atomic_save, read_json
-    from ssmdp.layout import BETA_FILE, TaskDirs
+    from ssmdp.layout import BETA_FILE, DIAGNOSTIC_SUMMARY_FILE, Q_FILE, STATES_FILE, TaskDirs
     from ssmdp.sarsa import load_q, q_values
     from ssmdp.seeds import episode_seeds
 
@@ -195,6 +192,6 @@ def burst_diagnostic_task(task: str, params, data_dir, out_dir) -> pd.DataFrame:
     )
     summary, per_state = measure(victim, adversary, gate, task, chosen, s.bursts, s.horizons)
     out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_save(out_dir / "summary.csv", lambda p: summary.to_csv(p, index=False))
-    atomic_save(out_dir / "states.csv", lambda p: per_state.to_csv(p, index=False))
+    atomic_save(out_dir / DIAGNOSTIC_SUMMARY_FILE, lambda p: summary.to_csv(p, index=False))
+    atomic_save(out_dir / STATES_FILE, lambda p: per_state.to_csv(p, index=False))
     return summary

@@ -22,9 +22,11 @@ from typing import IO, Any
 
 import yaml
 
+from ssmdp.layout import DATA, DVC_LOCK, EXECUTED, PARAMS_FILE, RESULTS
+
 REPO = Path(__file__).resolve().parent.parent
 #: Not copied: the paper-scale artefacts (the demo makes its own) and local state.
-ARTEFACTS = ("data", "executed", "results", "dvc.lock")
+ARTEFACTS = (str(DATA), str(EXECUTED), str(RESULTS), DVC_LOCK)
 #: Marks a directory as a scratch copy made here, so that only such a directory is ever replaced.
 SCRATCH_MARKER = ".ssmdp-scratch"
 #: Lines of the pipeline's log the demo shows as it runs: stage starts and the stages' progress.
@@ -203,8 +205,8 @@ def main() -> None:
         dest = scratch_copy(args.dest)
     except (DestinationInUse, FileExistsError) as err:
         sys.exit(f"[demo] {err}")
-    params = tiny_params(yaml.safe_load((dest / "params.yaml").read_text()), args.task)
-    (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    params = tiny_params(yaml.safe_load((dest / PARAMS_FILE).read_text()), args.task)
+    (dest / PARAMS_FILE).write_text(yaml.safe_dump(params, sort_keys=False))
     print(f"running the pipeline on tiny settings in {dest} (full log: {dest}/demo.log) ...", flush=True)
     code = dvc_with_progress(["repro"], dest, dest / "demo.log")
     if code:

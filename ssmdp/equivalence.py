@@ -38,6 +38,7 @@ from typing import Any
 import yaml
 
 from ssmdp.demo import REPO, SCRATCH_MARKER, claim, scratch_copy, tiny_params
+from ssmdp.layout import DVC_LOCK, MANIFEST_FILE, PARAMS_FILE
 
 #: Tasks whose tiny pipelines cover every task-specific code path (see the module docstring).
 DEFAULT_TASKS = ("HalfCheetah-v5", "Ant-v5")
@@ -125,9 +126,9 @@ def export_revision(rev: str, dest: Path, repo: Path) -> Path:
 
 def write_tiny_params(side: Path, tasks: Sequence[str]) -> str:
     """Cut ``side``'s params.yaml down to the tiny settings of ``tasks``; return their text."""
-    params = tiny_params(yaml.safe_load((side / "params.yaml").read_text()), tasks)
+    params = tiny_params(yaml.safe_load((side / PARAMS_FILE).read_text()), tasks)
     text = yaml.safe_dump(params, sort_keys=False)
-    (side / "params.yaml").write_text(text)
+    (side / PARAMS_FILE).write_text(text)
     return text
 
 
@@ -156,7 +157,7 @@ def run_side(side: Path, targets: Sequence[str], log: Path) -> None:
 
 def lock_outs(side: Path) -> dict[str, str]:
     """Every out path of ``side``'s ``dvc.lock``, with the stage that made it."""
-    lock = yaml.safe_load((side / "dvc.lock").read_text()) or {}
+    lock = yaml.safe_load((side / DVC_LOCK).read_text()) or {}
     return {
         out["path"]: stage for stage, entry in lock.get("stages", {}).items() for out in entry.get("outs", [])
     }
@@ -235,7 +236,7 @@ def same_file(a: Path, b: Path) -> str | None:
         return None
     if a.suffix == ".json":
         ja, jb = json.loads(a.read_text()), json.loads(b.read_text())
-        if a.name == "manifest.json":  # its files' hashes
+        if a.name == MANIFEST_FILE:  # its files' hashes
             ja.pop("files", None), jb.pop("files", None)
         return None if _strip_volatile(ja) == _strip_volatile(jb) else "its values differ"
     if a.suffix == ".csv":

@@ -97,11 +97,10 @@ def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
 
     import torch
 
-    from ssmdp.artefacts import Q_FILE
     from ssmdp.attacks import OptimalAttack
     from ssmdp.gates import LearnedGate, RandomGate, Tentative
     from ssmdp.io import atomic_save, read_json, write_json
-    from ssmdp.layout import BETA_FILE, CURVES_FILE, SUMMARY_FILE, SWEEP_FILE, TaskDirs
+    from ssmdp.layout import BETA_FILE, CURVES_FILE, EPISODES_FILE, Q_FILE, SUMMARY_FILE, SWEEP_FILE, TaskDirs
     from ssmdp.sarsa import load_q, q_values
     from ssmdp.seeds import episode_seeds
     from ssmdp.stats import paired_gain
@@ -145,7 +144,7 @@ def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     episodes = pd.concat([r.to_frame().assign(method=m) for m, r in results.items()], ignore_index=True)
     episodes = episodes[["method", "seed", "return", "length", "attack_rate"]]
     out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
+    atomic_save(out_dir / EPISODES_FILE, lambda p: episodes.to_csv(p, index=False))
     atomic_save(out_dir / CURVES_FILE, lambda p: curves.to_csv(p, index=False))
     write_json(out_dir / SUMMARY_FILE, summary)
     return episodes, summary

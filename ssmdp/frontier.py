@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ssmdp.layout import GATES_DIR, frontier_run
+
 #: Offset of the random-timing controls' RNG seeds within ``seeds.timing_control``, one per run in
 #: grid order (the evaluate stage's controls use the offsets below it, Robust Sarsa's from 1,000).
 CONTROL_GATE_SEED = 200
@@ -39,7 +41,7 @@ class FrontierRun:
 
     @property
     def name(self) -> str:
-        return f"lambda={self.attack_cost:g}-seed={self.seed}"
+        return frontier_run(self.attack_cost, self.seed)
 
 
 def grid(task: str, params) -> list[FrontierRun]:
@@ -197,10 +199,10 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
     ``runs.csv`` (one row a run) to ``out_dir``; each run's gate is in ``out_dir/gates/<run>/``,
     and ``gates/`` holds no other run's."""
     from ssmdp.io import atomic_save
-    from ssmdp.layout import POINTS_FILE
+    from ssmdp.layout import EPISODES_FILE, POINTS_FILE, RUNS_FILE
 
     out_dir = Path(out_dir)
-    results = run_grid(task, params, data_dir, out_dir / "gates")
+    results = run_grid(task, params, data_dir, out_dir / GATES_DIR)
     points, episodes = summarize(task, params, results, data_dir)
     controls = episodes.groupby(["attack_cost", "seed"], sort=False)["random_return"].mean()
     runs = pd.DataFrame(
@@ -218,12 +220,12 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
             for r in results
         ]
     )
-    atomic_save(out_dir / "runs.csv", lambda p: runs.to_csv(p, index=False))
-    atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
+    atomic_save(out_dir / RUNS_FILE, lambda p: runs.to_csv(p, index=False))
+    atomic_save(out_dir / EPISODES_FILE, lambda p: episodes.to_csv(p, index=False))
     atomic_save(out_dir / POINTS_FILE, lambda p: points.to_csv(p, index=False))
     # Gates of an earlier grid (other costs or seeds) are no part of this frontier.
     current = {r.name for r in grid(task, params)}
-    for stale in (out_dir / "gates").iterdir():
+    for stale in (out_dir / GATES_DIR).iterdir():
         if stale.is_dir() and stale.name not in current:
             shutil.rmtree(stale)
     return points

@@ -18,12 +18,13 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ssmdp.artefacts import MANIFEST_FILE, MODEL_FILE, victim_identity, write_manifest
+from ssmdp.artefacts import victim_identity, write_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.gates import LearnedGate
 from ssmdp.io import atomic_save, write_json
+from ssmdp.layout import CURVE_FILE, MANIFEST_FILE, METRICS_FILE, MODEL_FILE
 from ssmdp.ppo import SelectBest, build_ppo, learn
 from ssmdp.rollout import rollout
 from ssmdp.seeds import episode_seeds
@@ -150,7 +151,7 @@ def train_gate(
     wall = time.perf_counter() - t0
     venv.close()
     curve = pd.DataFrame(select.selection.curve)
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+    atomic_save(out_dir / CURVE_FILE, lambda p: curve.to_csv(p, index=False))
 
     kept = curve.loc[curve["timesteps"] == select.selection.best_step].iloc[0]
     metrics = {
@@ -170,5 +171,5 @@ def train_gate(
         "timesteps": int(model.num_timesteps),
         "wall_seconds": wall,
     }
-    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / METRICS_FILE, metrics)
     return metrics

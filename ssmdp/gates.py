@@ -100,14 +100,8 @@ class LearnedGate:
         adversary to that victim. Any mismatch is a :class:`CheckpointError` naming both values;
         nothing in the files is executed.
         """
-        from ssmdp.artefacts import (
-            MANIFEST_FILE,
-            expect,
-            load_ppo_policy,
-            model_path,
-            read_manifest,
-            victim_identity,
-        )
+        from ssmdp.artefacts import expect, load_ppo_policy, model_path, read_manifest, victim_identity
+        from ssmdp.layout import MANIFEST_FILE
 
         path = model_path(path)
         task, fingerprint = victim_identity(victim, "gate")

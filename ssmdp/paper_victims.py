@@ -29,7 +29,17 @@ import yaml
 from ssmdp.demo import REPO, dvc, scratch_copy
 from ssmdp.evaluate import METHODS
 from ssmdp.io import atomic_save
-from ssmdp.layout import DATA, SUMMARY_FILE, TaskDirs
+from ssmdp.layout import (
+    DATA,
+    EXECUTED,
+    PAPER_VICTIMS_CSV,
+    PAPER_VICTIMS_DIR,
+    PARAMS_FILE,
+    REPORT_FILES,
+    RESULTS,
+    SUMMARY_FILE,
+    TaskDirs,
+)
 
 #: The released attack file of each task whose observations fit gymnasium's v5 task.
 RELEASE_FILES = {
@@ -84,29 +94,30 @@ def main() -> None:
         sys.exit(f"released attack files not found: {', '.join(missing)} (clone ATLA_robust_RL; see README)")
 
     dest = scratch_copy(args.dest, keep_artefacts=args.resume)
-    params = paper_victim_params(yaml.safe_load((dest / "params.yaml").read_text()), args.release, args.tasks)
-    (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    params = paper_victim_params(yaml.safe_load((dest / PARAMS_FILE).read_text()), args.release, args.tasks)
+    (dest / PARAMS_FILE).write_text(yaml.safe_dump(params, sort_keys=False))
     print(f"running the pipeline on the released victims in {dest} ...", flush=True)
     proc = dvc(["repro"], dest, capture=False)
     if proc.returncode:
         sys.exit(proc.returncode)
 
     table = collect(dest, args.tasks)
-    record = REPO / "results" / "paper_victims"
-    staging = record.with_name(".paper_victims.tmp")  # assembled aside, then swapped in whole
+    record = REPO / RESULTS / PAPER_VICTIMS_DIR
+    staging = record.with_name(f".{PAPER_VICTIMS_DIR}.tmp")  # assembled aside, then swapped in whole
     shutil.rmtree(staging, ignore_errors=True)
-    shutil.copytree(dest / "executed", staging / "executed")
+    shutil.copytree(dest / EXECUTED, staging / EXECUTED)
     # Every small artefact too (metrics, sweeps, episodes), but no model: the SB3 copies of the
     # released models are theirs, and stay out of the repo like the release itself.
     shutil.copytree(dest / DATA, staging / DATA, ignore=shutil.ignore_patterns(*MODEL_FILES))
-    for name in ("table1.md", "table1.csv", "timing_gain.md", "timing_gain.csv", "frontier.csv", "fig2.png"):
-        shutil.copy2(dest / "results" / name, staging / name)
-    shutil.copy2(dest / "params.yaml", staging / "params.yaml")
+    for name in REPORT_FILES:
+        shutil.copy2(dest / RESULTS / name, staging / name)
+    shutil.copy2(dest / PARAMS_FILE, staging / PARAMS_FILE)
     shutil.rmtree(record, ignore_errors=True)
     staging.rename(record)
-    atomic_save(REPO / "results" / "paper_victims.csv", lambda p: table.to_csv(p, index=False))
+    csv = REPO / RESULTS / PAPER_VICTIMS_CSV
+    atomic_save(csv, lambda p: table.to_csv(p, index=False))
     print(table.to_string(index=False))
-    print(f"wrote {REPO / 'results' / 'paper_victims.csv'} and {record}/")
+    print(f"wrote {csv} and {record}/")
 
 
 if __name__ == "__main__":

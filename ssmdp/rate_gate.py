@@ -32,8 +32,6 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from ssmdp.artefacts import (
-    MANIFEST_FILE,
-    MODEL_FILE,
     expect,
     load_ppo_policy,
     model_path,
@@ -45,6 +43,7 @@ from ssmdp.attacks import OptimalAttack
 from ssmdp.config import PPOSettings
 from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, write_json
+from ssmdp.layout import COSTS_FILE, CURVE_FILE, MANIFEST_FILE, METRICS_FILE, MODEL_FILE, rate_gate_run
 from ssmdp.ppo import SelectBest, build_ppo, learn
 from ssmdp.rollout import Step, rollout
 from ssmdp.ss_mdp import SSMDP
@@ -245,7 +244,7 @@ class RateGateRun:
 
     @property
     def name(self) -> str:
-        return f"rate={self.target_rate:g}-seed={self.seed}"
+        return rate_gate_run(self.target_rate, self.seed)
 
 
 def train_rate_gate(
@@ -338,8 +337,8 @@ def train_rate_gate(
     venv.close()
     curve = pd.DataFrame(select.selection.curve)
     costs = pd.DataFrame(select.costs, columns=["timesteps", "rollout_attack_rate", "attack_cost"])
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
-    atomic_save(out_dir / "costs.csv", lambda p: costs.to_csv(p, index=False))
+    atomic_save(out_dir / CURVE_FILE, lambda p: curve.to_csv(p, index=False))
+    atomic_save(out_dir / COSTS_FILE, lambda p: costs.to_csv(p, index=False))
     kept = curve.loc[curve["timesteps"] == select.selection.best_step].iloc[0]
     metrics = RateGateMetrics(
         target_rate=run.target_rate,
@@ -352,5 +351,5 @@ def train_rate_gate(
         final_cost=float(task_env.attack_cost),
         wall_seconds=wall,
     )
-    write_json(out_dir / "metrics.json", dict(metrics))
+    write_json(out_dir / METRICS_FILE, dict(metrics))
     return metrics

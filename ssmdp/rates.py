@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ssmdp.artefacts import Q_FILE, read_manifest
+from ssmdp.artefacts import read_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import Params
 from ssmdp.gates import Never, RandomGate, Tentative
@@ -43,7 +43,18 @@ from ssmdp.hierarchical import (
     paired_difference,
 )
 from ssmdp.io import atomic_save, write_json
-from ssmdp.layout import TaskDirs
+
+# The rates and sarsa_fits notebooks import COMPARISONS_FILE and EPISODES_FILE from here.
+from ssmdp.layout import (
+    COMPARISONS_FILE,
+    EPISODES_FILE,
+    GATES_DIR,
+    POINTS_FILE,
+    Q_FILE,
+    THRESHOLDS_FILE,
+    TaskDirs,
+    rate_gate_run,
+)
 from ssmdp.rate_gate import (
     GateFeatures,
     RateGate,
@@ -57,13 +68,6 @@ from ssmdp.sarsa import load_q, q_values
 from ssmdp.seeds import episode_seeds
 from ssmdp.timing_baselines import ActionDeviation, BurstRecorder, MarkovGate
 from ssmdp.victim import Victim
-
-#: The files of ``data/<task>/rates/``.
-THRESHOLDS_FILE = "thresholds.json"
-EPISODES_FILE = "episodes.csv"
-POINTS_FILE = "points.csv"
-COMPARISONS_FILE = "comparisons.csv"
-GATES_DIR = "gates"
 
 #: Methods with a threshold β per target rate, and the learned gate.
 THRESHOLD_METHODS = ("tentative_frame", "action_deviation")
@@ -531,7 +535,7 @@ def rates_task(task: str, params: Params, data_dir: str | Path, out_dir: str | P
     atomic_save(out_dir / POINTS_FILE, lambda p: points.to_csv(p, index=False))
     atomic_save(out_dir / COMPARISONS_FILE, lambda p: comparisons.to_csv(p, index=False))
     # Gates of an earlier grid (other targets or seeds) are no part of this one.
-    current = {f"rate={t:g}-seed={s}" for t in params.rates.targets for s in params.rates.gate.train_seeds}
+    current = {rate_gate_run(t, s) for t in params.rates.targets for s in params.rates.gate.train_seeds}
     for stale in (out_dir / GATES_DIR).iterdir():
         if stale.is_dir() and stale.name not in current:
             shutil.rmtree(stale)

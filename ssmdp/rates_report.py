@@ -11,13 +11,18 @@ import seaborn as sns
 
 from ssmdp.config import Params
 from ssmdp.io import atomic_save
-from ssmdp.layout import TaskDirs
-from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, POINTS_FILE, summarize
+from ssmdp.layout import (
+    COMPARISONS_FILE,
+    EPISODES_FILE,
+    FIG_RATES_FILE,
+    POINTS_FILE,
+    RATES_COMPARISONS_CSV,
+    RATES_CSV,
+    RATES_MD,
+    TaskDirs,
+)
+from ssmdp.rates import summarize
 from ssmdp.report import VERDICTS
-from ssmdp.sarsa_fits import EPISODES_FILE as FIT_EPISODES_FILE
-
-#: The rates stage's folder under ``data/<task>/`` (``dvc.yaml`` passes it to the stage).
-RATES_DIR = "rates"
 
 LABELS = {"tentative_frame": "TFA", "action_deviation": "action deviation", "optimal_frame": "OFA"}
 COLORS = {"tentative_frame": "tab:blue", "action_deviation": "tab:orange", "optimal_frame": "tab:green"}
@@ -71,7 +76,7 @@ def pooled_summary(
     episodes = pd.read_csv(dirs.rates / EPISODES_FILE)
     if task not in params.sarsa_fits.tasks:
         return episodes, pd.read_csv(dirs.rates / POINTS_FILE), pd.read_csv(dirs.rates / COMPARISONS_FILE)
-    episodes = pd.concat([episodes, pd.read_csv(dirs.sarsa_fits / FIT_EPISODES_FILE)], ignore_index=True)
+    episodes = pd.concat([episodes, pd.read_csv(dirs.sarsa_fits / EPISODES_FILE)], ignore_index=True)
     points, comparisons = summarize(episodes, params.evaluate.bootstrap_reps, params.seeds.timing_control)
     return episodes, points, comparisons
 
@@ -142,8 +147,8 @@ def write_rates_report(params: Params, data_dir: str | Path, results_dir: str | 
     )
     figure_ = figure(points, per_seed)
     results_dir = Path(results_dir)
-    atomic_save(results_dir / "rates.md", lambda p: p.write_text(markdown))
-    atomic_save(results_dir / "rates.csv", lambda p: points.to_csv(p, index=False))
-    atomic_save(results_dir / "rates_comparisons.csv", lambda p: comparisons.to_csv(p, index=False))
-    atomic_save(results_dir / "fig_rates.png", lambda p: figure_.savefig(p, dpi=dpi, format="png"))
+    atomic_save(results_dir / RATES_MD, lambda p: p.write_text(markdown))
+    atomic_save(results_dir / RATES_CSV, lambda p: points.to_csv(p, index=False))
+    atomic_save(results_dir / RATES_COMPARISONS_CSV, lambda p: comparisons.to_csv(p, index=False))
+    atomic_save(results_dir / FIG_RATES_FILE, lambda p: figure_.savefig(p, dpi=dpi, format="png"))
     return markdown, figure_

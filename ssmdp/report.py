@@ -289,34 +289,42 @@ def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_cs
     """The ``report`` stage: Table 1 and the timing gains (markdown, CSV), Fig. 2 (PNG, and its data
     in ``frontier.csv``) and ``metrics.json`` in ``results_dir``. Returns the two tables and the figure."""
     from ssmdp.io import atomic_save, read_json, write_json
-    from ssmdp.layout import CURVES_FILE, SUMMARY_FILE, TaskDirs
+    from ssmdp.layout import (
+        CURVES_FILE,
+        EPISODES_FILE,
+        FIG2_FILE,
+        FRONTIER_CSV,
+        METRICS_FILE,
+        SUMMARY_FILE,
+        TABLE1_CSV,
+        TABLE1_MD,
+        TIMING_GAIN_CSV,
+        TIMING_GAIN_MD,
+        TaskDirs,
+    )
 
     results_dir = Path(results_dir)
     tasks = params.frame_attack_tasks
     dirs = {t: TaskDirs.of(t, data_dir) for t in {*tasks, *params.gate.frontier.tasks}}
     summaries = {t: read_json(dirs[t].evaluate / SUMMARY_FILE) for t in tasks}
     curves = {t: pd.read_csv(dirs[t].evaluate / CURVES_FILE) for t in tasks}
-    frontier_episodes = {
-        t: pd.read_csv(dirs[t].frontier / "episodes.csv") for t in params.gate.frontier.tasks
-    }
+    frontier_episodes = {t: pd.read_csv(dirs[t].frontier / EPISODES_FILE) for t in params.gate.frontier.tasks}
     reps, seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
     lambdas = {t: seed_level_points(e, reps, seed) for t, e in frontier_episodes.items()}
     table_md, long = table1({t: s["methods"] for t, s in summaries.items()}, params.epsilon,
                             read_paper_table(paper_csv))  # fmt: skip
     gains_md, gains = timing_gains(summaries)
-    frontier_episodes = {
-        t: pd.read_csv(dirs[t].frontier / "episodes.csv") for t in params.gate.frontier.tasks
-    }
+    frontier_episodes = {t: pd.read_csv(dirs[t].frontier / EPISODES_FILE) for t in params.gate.frontier.tasks}
     reps, seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
     gains_md += "\n" + frontier_gains(frontier_episodes, reps, seed)
     points = frontier(curves, summaries, lambdas)
     figure = fig2(points)
     results_dir.mkdir(parents=True, exist_ok=True)
-    atomic_save(results_dir / "table1.md", lambda p: p.write_text(table_md))
-    atomic_save(results_dir / "table1.csv", lambda p: long.to_csv(p, index=False))
-    atomic_save(results_dir / "timing_gain.md", lambda p: p.write_text(gains_md))
-    atomic_save(results_dir / "timing_gain.csv", lambda p: gains.to_csv(p, index=False))
-    atomic_save(results_dir / "frontier.csv", lambda p: points.to_csv(p, index=False))
-    atomic_save(results_dir / "fig2.png", lambda p: figure.savefig(p, dpi=params.report.dpi, format="png"))
-    write_json(results_dir / "metrics.json", metrics(summaries))
+    atomic_save(results_dir / TABLE1_MD, lambda p: p.write_text(table_md))
+    atomic_save(results_dir / TABLE1_CSV, lambda p: long.to_csv(p, index=False))
+    atomic_save(results_dir / TIMING_GAIN_MD, lambda p: p.write_text(gains_md))
+    atomic_save(results_dir / TIMING_GAIN_CSV, lambda p: gains.to_csv(p, index=False))
+    atomic_save(results_dir / FRONTIER_CSV, lambda p: points.to_csv(p, index=False))
+    atomic_save(results_dir / FIG2_FILE, lambda p: figure.savefig(p, dpi=params.report.dpi, format="png"))
+    write_json(results_dir / METRICS_FILE, metrics(summaries))
     return table_md, gains_md, figure

@@ -315,7 +315,8 @@ def load_q(
     it, a manifest beside the file is still checked if there is one. Every failure is a
     :class:`CheckpointError` naming the file.
     """
-    from ssmdp.artefacts import MANIFEST_FILE, expect, read_manifest, read_verified, victim_identity
+    from ssmdp.artefacts import expect, read_manifest, read_verified, victim_identity
+    from ssmdp.layout import MANIFEST_FILE
 
     path = Path(path)
     if victim is not None:

@@ -26,13 +26,22 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ssmdp.artefacts import Q_FILE
 from ssmdp.attacks import OptimalAttack
 from ssmdp.burst_diagnostic import MIN_POSITIVES, auc, diagnostic_states, measure
 from ssmdp.config import Params
 from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, read_json, write_json
-from ssmdp.layout import BETA_FILE, TaskDirs
+
+# The sarsa_fits and report notebooks import EPISODES_FILE and DIAGNOSTIC_FILE from here.
+from ssmdp.layout import (
+    BETA_FILE,
+    DIAGNOSTIC_FILE,
+    EPISODES_FILE,
+    METRICS_FILE,
+    Q_FILE,
+    THRESHOLDS_FILE,
+    TaskDirs,
+)
 from ssmdp.rates import MethodRun, episode_table, evaluate_threshold, search_threshold
 from ssmdp.ray_tasks import ray_session
 from ssmdp.sarsa import load_q, q_values
@@ -40,11 +49,6 @@ from ssmdp.sarsa_training import BehaviourData, collect_behaviour, fit_sarsa
 from ssmdp.seeds import episode_seeds
 from ssmdp.victim import Victim
 
-#: The files of ``data/<task>/sarsa_fits/`` beside one folder per fit.
-THRESHOLDS_FILE = "thresholds.json"
-EPISODES_FILE = "episodes.csv"
-DIAGNOSTIC_FILE = "diagnostic.csv"
-METRICS_FILE = "metrics.json"
 #: Offset of the controls' RNG seeds within ``seeds.timing_control`` (evaluate below 200, the
 #: frontier 200 to 399, the rates stage 400 to 599).
 CONTROL_GATE_SEED = 600

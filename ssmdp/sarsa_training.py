@@ -11,12 +11,13 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ssmdp.artefacts import Q_FILE, victim_identity, write_manifest
+from ssmdp.artefacts import victim_identity, write_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.behaviour import GaussianBehaviour, concatenate, policy_std
 from ssmdp.config import Params
 from ssmdp.gates import RandomGate, Tentative
 from ssmdp.io import atomic_save, write_json
+from ssmdp.layout import METRICS_FILE, Q_FILE, TIMING_FILE
 from ssmdp.q_quality import q_comparison, quality_of
 from ssmdp.sarsa import Transitions, collect_transitions, fit_robust_sarsa, q_values, save_q
 from ssmdp.seeds import episode_seeds
@@ -122,7 +123,7 @@ def fit_sarsa(
         out_dir, "sarsa", task, victim.obs_dim, victim.act_dim, [Q_FILE], victim_sha256=fingerprint
     )
     frame = pd.DataFrame({"t": timing.t, "gap": timing.gap})
-    atomic_save(out_dir / "timing.csv", lambda p: frame.to_csv(p, index=False))
+    atomic_save(out_dir / TIMING_FILE, lambda p: frame.to_csv(p, index=False))
     metrics = {
         "task": task,
         "train_transitions": len(train),
@@ -139,5 +140,5 @@ def fit_sarsa(
         "fit_seconds": fit_seconds,
         "diagnostic_seconds": diagnostic_seconds,
     }
-    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / METRICS_FILE, metrics)
     return SarsaResult(metrics, history, heldout_returns, heldout_q, timing)

@@ -55,6 +55,7 @@ from typing import IO, BinaryIO, NamedTuple
 import yaml
 
 from ssmdp.config import ConfigError, load_params
+from ssmdp.layout import DVC_YAML, EXECUTED, PARAMS_FILE
 
 BACKUP_ROOT = Path(".dvc/tmp/ssmdp-backup")
 LOCK_ROOT = Path(".dvc/tmp/ssmdp-locks")
@@ -65,7 +66,7 @@ VALID_MARK = "params.yaml is valid (ssmdp.config)\n"
 #: A stage's executed notebook while papermill writes it: ``.<stem>.<pid>.tmp.ipynb``.
 TEMPORARY_NOTEBOOK = re.compile(r"^\.(?P<stem>.+)\.(?P<pid>\d+)\.tmp\.ipynb$")
 #: What a stage's result is made of, besides the artefacts of the stages before it.
-CODE = ("ssmdp", "notebooks", "dvc.yaml", "params.yaml")
+CODE = ("ssmdp", "notebooks", DVC_YAML, PARAMS_FILE)
 #: Seconds between SIGTERM and SIGKILL when stopping papermill and its kernel.
 GRACE_SECONDS = 5.0
 COMPLETE = "COMPLETE"
@@ -94,7 +95,7 @@ class Stale(NamedTuple):
     running: dict[str, str]
 
 
-def stage_outs(stage: str, dvc_yaml: Path = Path("dvc.yaml")) -> list[Path]:
+def stage_outs(stage: str, dvc_yaml: Path = Path(DVC_YAML)) -> list[Path]:
     """The outs, metrics and plots that ``dvc.yaml`` declares for ``stage`` (``name`` or ``name@item``)."""
     name, _, item = stage.partition("@")
     stages = yaml.safe_load(dvc_yaml.read_text())["stages"]
@@ -347,7 +348,7 @@ def restore_stale() -> Stale:
     return stale
 
 
-def remove_dead_temporaries(root: Path = Path("executed")) -> list[Path]:
+def remove_dead_temporaries(root: Path = EXECUTED) -> list[Path]:
     """Delete the temporary executed notebooks under ``root`` whose papermill run has died; return
     them. A live run's temporary file is left alone."""
     removed = []
@@ -492,7 +493,7 @@ def code_commit() -> str:
 def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, str]]) -> int:
     """Run ``notebook`` into ``executed`` as described in the module docstring; return the exit code."""
     try:
-        load_params("params.yaml")
+        load_params(PARAMS_FILE)
     except ConfigError as err:
         print(f"[stage] {stage}: {err}\nnothing was run; every artefact is as it was", file=sys.stderr)
         return 2

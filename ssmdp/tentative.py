@@ -134,10 +134,9 @@ def choose_beta(table: pd.DataFrame, rule: str, tolerance: float) -> dict:
 def search_beta(task: str, params, data_dir: str | Path, out_dir: str | Path) -> tuple[pd.DataFrame, dict]:
     """The ``tentative`` stage: load π, h and Q′ from ``data_dir``, sweep β on the search episodes,
     choose β*, and write ``sweep.csv`` and ``beta.json`` to ``out_dir``."""
-    from ssmdp.artefacts import Q_FILE
     from ssmdp.attacks import OptimalAttack
     from ssmdp.io import atomic_save, write_json
-    from ssmdp.layout import BETA_FILE, SWEEP_FILE, TaskDirs
+    from ssmdp.layout import BETA_FILE, Q_FILE, SWEEP_FILE, TaskDirs
     from ssmdp.sarsa import load_q, q_values
     from ssmdp.seeds import episode_seeds
 

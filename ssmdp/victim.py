@@ -20,9 +20,6 @@ import torch
 from torch import nn
 
 from ssmdp.artefacts import (
-    MANIFEST_FILE,
-    MODEL_FILE,
-    NORMALIZER_FILE,
     VICTIM_FILES,
     CheckpointError,
     expect,
@@ -36,6 +33,7 @@ from ssmdp.artefacts import (
 )
 from ssmdp.envs import make_env
 from ssmdp.io import atomic_save
+from ssmdp.layout import MANIFEST_FILE, MODEL_FILE, NORMALIZER_FILE
 
 __all__ = [
     "MODEL_FILE",

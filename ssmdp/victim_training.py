@@ -9,10 +9,10 @@ import torch
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ssmdp.artefacts import MANIFEST_FILE, MODEL_FILE, NORMALIZER_FILE
 from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.io import atomic_save, write_json
+from ssmdp.layout import CURVE_FILE, MANIFEST_FILE, METRICS_FILE, MODEL_FILE, NORMALIZER_FILE
 from ssmdp.ppo import SelectBest, build_ppo, learn, with_overrides
 from ssmdp.rollout import rollout
 from ssmdp.seeds import episode_seeds
@@ -64,7 +64,7 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
     venv.close()
 
     curve = pd.DataFrame(select.selection.curve)
-    atomic_save(out_dir / "curve.csv", lambda p: curve.to_csv(p, index=False))
+    atomic_save(out_dir / CURVE_FILE, lambda p: curve.to_csv(p, index=False))
 
     victim = Victim.load(out_dir, task)
     final = rollout(
@@ -82,5 +82,5 @@ def train_victim(task: str, params: Params, out_dir: str | Path, progress_bar: b
         "wall_seconds": wall,
         "env_steps_per_second": model.num_timesteps / wall,
     }
-    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / METRICS_FILE, metrics)
     return metrics

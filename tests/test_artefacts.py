@@ -25,10 +25,6 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from ssmdp import artefacts
 from ssmdp.artefacts import (
-    MANIFEST_FILE,
-    MODEL_FILE,
-    NORMALIZER_FILE,
-    Q_FILE,
     CheckpointError,
     save_normalizer,
     victim_fingerprint,
@@ -39,6 +35,7 @@ from ssmdp.config import PPOSettings
 from ssmdp.gate_training import save_gate
 from ssmdp.gates import LearnedGate
 from ssmdp.io import atomic_save, read_json
+from ssmdp.layout import MANIFEST_FILE, MODEL_FILE, NORMALIZER_FILE, Q_FILE
 from ssmdp.mdp import SAMDP
 from ssmdp.ppo import build_ppo
 from ssmdp.sarsa import QNetwork, load_q, save_q

@@ -16,16 +16,26 @@ from pathlib import Path
 import pandas as pd
 
 from ssmdp.config import load_params
-from ssmdp.layout import DATA, TaskDirs
-from ssmdp.rates import GATES_DIR
-from ssmdp.rates_report import RATES_DIR
+from ssmdp.layout import (
+    COSTS_FILE,
+    DATA,
+    GATES_DIR,
+    METRICS_FILE,
+    PAPER_TABLE1_FILE,
+    PAPER_VICTIMS_CSV,
+    PARAMS_FILE,
+    REFERENCES,
+    RESULTS,
+    TaskDirs,
+    rate_gate_run,
+)
 from ssmdp.report import ROWS
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _load(task: str, stage: str) -> dict | None:
-    path = getattr(TaskDirs.of(task, ROOT / DATA), stage) / "metrics.json"
+    path = getattr(TaskDirs.of(task, ROOT / DATA), stage) / METRICS_FILE
     return json.loads(path.read_text()) if path.is_file() else None
 
 
@@ -34,7 +44,7 @@ def _cell(summary: dict) -> str:
 
 
 def main() -> None:
-    tasks = load_params(ROOT / "params.yaml").tasks
+    tasks = load_params(ROOT / PARAMS_FILE).tasks
     print("| task | return (50 ep.) | timesteps | kept at | wall (min) | env-steps/s |")
     print("|---|---|---|---|---|---|")
     for task in tasks:
@@ -58,15 +68,15 @@ def main() -> None:
                 f"{_cell(m['optimal_attack'])} | {m['timesteps']:,} | {m['wall_seconds'] / 60:.1f} |"
             )
 
-    params = load_params(ROOT / "params.yaml")
+    params = load_params(ROOT / PARAMS_FILE)
     print()
     dual_ascent_table(params.rates.tasks, params.rates.targets, params.rates.gate.train_seeds)
 
-    released = ROOT / "results" / "paper_victims.csv"
+    released = ROOT / RESULTS / PAPER_VICTIMS_CSV
     if released.is_file():
         print()
         paper_victims_table(
-            pd.read_csv(released), pd.read_csv(ROOT / "references" / "paper_table1.csv", comment="#")
+            pd.read_csv(released), pd.read_csv(ROOT / REFERENCES / PAPER_TABLE1_FILE, comment="#")
         )
 
 
@@ -76,9 +86,9 @@ def dual_ascent_table(tasks: list[str], targets: list[float], seeds: list[int], 
     print(f"| task | target | rollout rate, last {last} rollouts (seeds' range) | final λ (seeds' range) |")
     print("|---|---|---|---|")
     for task in tasks:
-        gates = TaskDirs.of(task, ROOT / DATA).root / RATES_DIR / GATES_DIR
+        gates = TaskDirs.of(task, ROOT / DATA).rates / GATES_DIR
         for rho in targets:
-            costs = [pd.read_csv(gates / f"rate={rho:g}-seed={s}" / "costs.csv") for s in seeds]
+            costs = [pd.read_csv(gates / rate_gate_run(rho, s) / COSTS_FILE) for s in seeds]
             rates = [c["rollout_attack_rate"].tail(last).mean() for c in costs]
             final = [c["attack_cost"].iloc[-1] for c in costs]
             rate_span, cost_span = f"{min(rates):.3f}–{max(rates):.3f}", f"{min(final):.2f}–{max(final):.2f}"
