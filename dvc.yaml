@@ -34,6 +34,7 @@ stages:
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
@@ -106,6 +107,7 @@ stages:
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
@@ -179,6 +181,7 @@ stages:
         - ssmdp/envs.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
@@ -289,6 +292,7 @@ stages:
         - ssmdp/gate_training.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py

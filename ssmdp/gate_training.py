@@ -22,6 +22,7 @@ from ssmdp.config import Params
 from ssmdp.envs import check_task
 from ssmdp.gates import LearnedGate
 from ssmdp.io import write_json
+from ssmdp.layout import METRICS_FILE
 from ssmdp.ppo import SelectBest, build_ppo, learn_and_record
 from ssmdp.rollout import rollout
 from ssmdp.seeds import episode_seeds
@@ -152,5 +153,5 @@ def train_gate(
         "timesteps": int(model.num_timesteps),
         "wall_seconds": trained.wall_seconds,
     }
-    write_json(out_dir / "metrics.json", metrics)
+    write_json(out_dir / METRICS_FILE, metrics)
     return metrics

@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from ssmdp.artefacts import MANIFEST_FILE, expect, load_ppo_policy, model_path, read_manifest, victim_identity
+from ssmdp.artefacts import expect, load_ppo_policy, model_path, read_manifest, victim_identity
+from ssmdp.layout import MANIFEST_FILE
 from ssmdp.victim import CheckpointError, Victim
 
 if TYPE_CHECKING:

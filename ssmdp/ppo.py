@@ -18,9 +18,10 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv
 
-from ssmdp.artefacts import ACTIVATIONS, MANIFEST_FILE, MODEL_FILE
+from ssmdp.artefacts import ACTIVATIONS
 from ssmdp.config import PPOSettings
 from ssmdp.io import atomic_save
+from ssmdp.layout import CURVE_FILE, MANIFEST_FILE, MODEL_FILE
 
 
 def with_overrides(base: PPOSettings, override: dict) -> PPOSettings:
@@ -209,7 +210,7 @@ class Trained:
 
 
 def learn_and_record(
-    model: PPO, timesteps: int, selection: SelectBest, what: str, out_dir: Path, curve_file: str = "curve.csv"
+    model: PPO, timesteps: int, selection: SelectBest, what: str, out_dir: Path, curve_file: str = CURVE_FILE
 ) -> Trained:
     """:func:`learn` a gate whose ``selection`` saves ``model.zip`` and ``manifest.json`` to
     ``out_dir``, then close its env and write the selection curve to ``out_dir / curve_file``."""

@@ -38,7 +38,6 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from ssmdp.artefacts import (
-    MANIFEST_FILE,
     expect,
     load_ppo_policy,
     model_path,
@@ -50,6 +49,7 @@ from ssmdp.attacks import OptimalAttack
 from ssmdp.config import PPOSettings
 from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, write_json
+from ssmdp.layout import COSTS_FILE, MANIFEST_FILE, METRICS_FILE, rate_gate_run
 from ssmdp.ppo import SelectBest, build_ppo, learn_and_record
 from ssmdp.rollout import Step, rollout
 from ssmdp.ss_mdp import SSMDP
@@ -289,7 +289,7 @@ class RateGateRun:
 
     @property
     def name(self) -> str:
-        return f"rate={self.target_rate:g}-seed={self.seed}"
+        return rate_gate_run(self.target_rate, self.seed)
 
     @property
     def variant(self) -> dict:
@@ -388,7 +388,7 @@ def train_rate_gate(
     trained = learn_and_record(model, run.timesteps, select, f"rate-gate@{task} {run.name}", out_dir)
     kept = trained.kept
     costs = pd.DataFrame(select.costs, columns=["timesteps", "rollout_attack_rate", "attack_cost"])
-    atomic_save(out_dir / "costs.csv", lambda p: costs.to_csv(p, index=False))
+    atomic_save(out_dir / COSTS_FILE, lambda p: costs.to_csv(p, index=False))
     metrics = RateGateMetrics(
         target_rate=run.target_rate,
         seed=run.seed,
@@ -402,5 +402,5 @@ def train_rate_gate(
     )
     if run.variant:
         metrics.update(variant=run.variant, clone_entropy=start_entropy)
-    write_json(out_dir / "metrics.json", dict(metrics))
+    write_json(out_dir / METRICS_FILE, dict(metrics))
     return metrics

@@ -9,10 +9,10 @@ from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from pathlib import Path
 from typing import Any
 
+from ssmdp.layout import WORKER_LOG
+
 #: ``remote(f)`` of :func:`ray_session`: ``f`` as a Ray task, called with ``f``'s arguments.
 Submit = Callable[[Callable[..., Any]], Callable[..., Any]]
-#: Where a stage's workers write what they print, beside the stage's outs (git ignores ``data/**/.*``).
-WORKER_LOG = ".ray-workers.log"
 
 
 @contextmanager

@@ -26,14 +26,22 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ssmdp.artefacts import Q_FILE
 from ssmdp.attacks import OptimalAttack
 from ssmdp.burst_diagnostic import MIN_POSITIVES, auc, diagnostic_states, measure
 from ssmdp.config import Params
 from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, read_json, write_json
-from ssmdp.layout import BETA_FILE, TaskDirs
-from ssmdp.rates import EPISODES_FILE as RATES_EPISODES_FILE
+
+# The sarsa_fits and report notebooks import EPISODES_FILE and DIAGNOSTIC_FILE from here.
+from ssmdp.layout import (
+    BETA_FILE,
+    DIAGNOSTIC_FILE,
+    EPISODES_FILE,
+    METRICS_FILE,
+    Q_FILE,
+    THRESHOLDS_FILE,
+    TaskDirs,
+)
 from ssmdp.rates import MethodRun, episode_table, evaluate_threshold, search_threshold
 from ssmdp.ray_tasks import gather, ray_session
 from ssmdp.sarsa import load_q, q_values
@@ -41,11 +49,6 @@ from ssmdp.sarsa_training import BehaviourData, collect_behaviour, fit_sarsa
 from ssmdp.seeds import episode_seeds
 from ssmdp.victim import Victim
 
-#: The files of ``data/<task>/sarsa_fits/`` beside one folder per fit.
-THRESHOLDS_FILE = "thresholds.json"
-EPISODES_FILE = "episodes.csv"
-DIAGNOSTIC_FILE = "diagnostic.csv"
-METRICS_FILE = "metrics.json"
 #: Offset of the controls' RNG seeds within ``seeds.timing_control`` (evaluate below 200, the
 #: frontier 200 to 399, the rates stage 400 to 599).
 CONTROL_GATE_SEED = 600
@@ -173,7 +176,7 @@ def sarsa_fits_task(task: str, params: Params, data_dir: str | Path, out_dir: st
 def tfa_returns_by_fit(dirs: TaskDirs, out_dir: str | Path) -> pd.DataFrame:
     """Per target rate (rows) and Q′ fit (columns, fit 0 the rates stage's): the TFA's mean return,
     attack rate and burst-matched control's return on the evaluation episodes."""
-    first = pd.read_csv(dirs.rates / RATES_EPISODES_FILE)
+    first = pd.read_csv(dirs.rates / EPISODES_FILE)
     tfa = pd.concat([first[first["method"] == "tentative_frame"], pd.read_csv(Path(out_dir) / EPISODES_FILE)])
     columns = ["return", "attack_rate", "burst_return"]
     return tfa.groupby(["target_rate", "seed"])[columns].mean().unstack("seed")
