@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 if TYPE_CHECKING:
+    from ssmdp.config import Params
     from ssmdp.victim import Victim
 
 
@@ -141,7 +142,7 @@ class RandomAttack:
         return self._eps32 * self.rng.uniform(-1.0, 1.0, size=shape).astype(np.float32)
 
 
-def evaluate_adversary(task: str, params, victim: Victim, out_dir: Path, record: dict) -> dict:
+def evaluate_adversary(task: str, params: Params, victim: Victim, out_dir: Path, record: dict) -> dict:
     """Reload the adversary in ``out_dir`` (``model.zip`` and its ``manifest.json``) as any later
     stage will, measure the victim on the ``seeds.evaluation`` episodes clean, under
     :class:`RandomAttack` and under it, and write ``metrics.json``: those results, then ``record``

@@ -17,10 +17,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from ssmdp.config import Params
 from ssmdp.envs import make_env
 from ssmdp.gates import Tentative
 from ssmdp.rollout import Adversary
@@ -165,12 +167,13 @@ def diagnostic_states(
     return [found[i] for i in sorted(rng.choice(len(found), size=min(states, len(found)), replace=False))]
 
 
-def burst_diagnostic_task(task: str, params, data_dir, out_dir) -> pd.DataFrame:
+def burst_diagnostic_task(
+    task: str, params: Params, data_dir: str | Path, out_dir: str | Path
+) -> pd.DataFrame:
     """The ``burst_diagnostic`` stage: states of ``episodes`` `seeds.sarsa_diagnostic` episodes (the
     first half under the TFA at β*, the rest clean), ``states`` of them drawn uniformly, measured;
     writes ``summary.csv`` and ``states.csv`` to ``out_dir``."""
     from functools import partial
-    from pathlib import Path
 
     import torch
 

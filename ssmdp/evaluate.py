@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ssmdp.config import Params
 from ssmdp.rollout import Adversary, Gate, RolloutResult, rollout
 from ssmdp.victim import Victim
 
@@ -88,7 +89,9 @@ def curve_row(kind: str, parameter: float, res: RolloutResult, reps: int, seed: 
     }
 
 
-def evaluate_task(task: str, params, data_dir: str | Path, out_dir: str | Path) -> tuple[pd.DataFrame, dict]:
+def evaluate_task(
+    task: str, params: Params, data_dir: str | Path, out_dir: str | Path
+) -> tuple[pd.DataFrame, dict]:
     """The ``evaluate`` stage: load π, h, Q′ with β* and the learned gate from ``data_dir``, run every
     method and the curves on the evaluation episodes; write ``episodes.csv``, ``curves.csv`` and
     ``summary.json`` (``{"methods": {method: {mean, std, attack_rate, episodes}}, "timing_gain":

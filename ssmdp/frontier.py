@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ssmdp.config import Params
 from ssmdp.layout import GATES_DIR, frontier_run
 from ssmdp.ray_tasks import gather, ray_session
 
@@ -44,13 +45,13 @@ class FrontierRun:
         return frontier_run(self.attack_cost, self.seed)
 
 
-def grid(task: str, params) -> list[FrontierRun]:
+def grid(task: str, params: Params) -> list[FrontierRun]:
     """The λ × seed grid of ``gate.frontier`` for ``task``."""
     f = params.gate.frontier
     return [FrontierRun(float(c), int(s)) for c in f.attack_costs[task] for s in f.train_seeds]
 
 
-def run_params(params, task: str, run: FrontierRun):
+def run_params(params: Params, task: str, run: FrontierRun):
     """``params`` as one frontier run sees them: its λ, its seed, the frontier's timesteps and
     selection episodes."""
     f = params.gate.frontier
@@ -65,7 +66,7 @@ def run_params(params, task: str, run: FrontierRun):
     return params.model_copy(update={"gate": gate, "seeds": seeds})
 
 
-def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_dir: str) -> dict:
+def train_and_evaluate(task: str, params: Params, data_dir: str, run: FrontierRun, out_dir: str) -> dict:
     """Train one frontier gate into ``out_dir`` and evaluate it; returns its per-episode results."""
     import torch
 
@@ -99,7 +100,7 @@ def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_d
     }
 
 
-def run_grid(task: str, params, data_dir: str | Path, out_dir: str | Path) -> list[dict]:
+def run_grid(task: str, params: Params, data_dir: str | Path, out_dir: str | Path) -> list[dict]:
     """Every run of the grid as a Ray task (one CPU each); their results in grid order."""
     runs = grid(task, params)
     out_dir = Path(out_dir)
@@ -186,7 +187,7 @@ def summarize(
     return pd.DataFrame(points), episodes
 
 
-def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) -> pd.DataFrame:
+def frontier_task(task: str, params: Params, data_dir: str | Path, out_dir: str | Path) -> pd.DataFrame:
     """The ``frontier`` stage: train the grid, summarize, write ``points.csv``, ``episodes.csv`` and
     ``runs.csv`` (one row a run) to ``out_dir``; each run's gate is in ``out_dir/gates/<run>/``,
     and ``gates/`` holds no other run's."""

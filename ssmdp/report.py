@@ -9,6 +9,7 @@ import pandas as pd
 import seaborn as sns
 
 from ssmdp.burst_diagnostic import MIN_POSITIVES
+from ssmdp.config import Params
 
 ROWS = {
     "none": "None",
@@ -285,7 +286,9 @@ def metrics(summaries: dict[str, dict]) -> dict:
     return out
 
 
-def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_csv: str | Path):
+def write_report(
+    params: Params, data_dir: str | Path, results_dir: str | Path, paper_csv: str | Path
+) -> tuple[str, str, plt.Figure]:
     """The ``report`` stage: Table 1 and the timing gains (markdown, CSV), Fig. 2 (PNG, and its data
     in ``frontier.csv``) and ``metrics.json`` in ``results_dir``. Returns the two tables and the figure."""
     from ssmdp.io import atomic_save, read_json, write_json

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from ssmdp.config import Params
 from ssmdp.gates import Never, QFunction, Tentative
 from ssmdp.rollout import Adversary, Step, rollout
 from ssmdp.victim import Victim
@@ -131,7 +132,9 @@ def choose_beta(table: pd.DataFrame, rule: str, tolerance: float) -> dict:
     }
 
 
-def search_beta(task: str, params, data_dir: str | Path, out_dir: str | Path) -> tuple[pd.DataFrame, dict]:
+def search_beta(
+    task: str, params: Params, data_dir: str | Path, out_dir: str | Path
+) -> tuple[pd.DataFrame, dict]:
     """The ``tentative`` stage: load π, h and Q′ from ``data_dir``, sweep β on the search episodes,
     choose β*, and write ``sweep.csv`` and ``beta.json`` to ``out_dir``."""
     from ssmdp.attacks import OptimalAttack
