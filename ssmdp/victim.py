@@ -134,7 +134,9 @@ class Victim:
     @torch.no_grad()
     def act(self, x: np.ndarray) -> np.ndarray:
         """Batched ``x`` ``(n, obs_dim)`` → deterministic action ``(n, act_dim)``, clipped to the box."""
-        mean = self.actor(torch.as_tensor(self._check(x, "x"))).numpy()
+        x = self._check(x, "x")
+        # Arrays from Ray's object store are read-only; torch would warn that it cannot write them.
+        mean = self.actor(torch.as_tensor(x if x.flags.writeable else x.copy())).numpy()
         return np.clip(mean, self.action_low, self.action_high)
 
     @classmethod
