@@ -724,9 +724,9 @@ stages:
       - references/paper_table1.csv
       - ssmdp/artefacts.py
       - ssmdp/attacks.py
-      - ssmdp/behaviour.py
       - ssmdp/burst_diagnostic.py
       - ssmdp/checkpoint.py
+      - ssmdp/diagnostic_report.py
       - ssmdp/envs.py
       - ssmdp/gates.py
       - ssmdp/hierarchical.py
@@ -735,7 +735,6 @@ stages:
       - ssmdp/layout.py
       - ssmdp/mdp.py
       - ssmdp/ppo.py
-      - ssmdp/q_quality.py
       - ssmdp/rate_gate.py
       - ssmdp/rates.py
       - ssmdp/rates_report.py
@@ -744,12 +743,10 @@ stages:
       - ssmdp/report.py
       - ssmdp/rollout.py
       - ssmdp/sarsa.py
-      - ssmdp/sarsa_fits.py
       - ssmdp/sarsa_training.py
       - ssmdp/seeds.py
       - ssmdp/ss_mdp.py
       - ssmdp/timing_baselines.py
-      - ssmdp/timing_signal.py
       - ssmdp/victim.py
       # The report reads every task's data/<task>/evaluate/, data/<task>/frontier/episodes.csv,
       # data/<task>/rates/, data/<task>/burst_diagnostic/summary.csv and data/<task>/sarsa_fits/.

@@ -66,6 +66,7 @@ RATES_MD = "rates.md"
 RATES_CSV = "rates.csv"
 RATES_COMPARISONS_CSV = "rates_comparisons.csv"
 FIG_RATES_FILE = "fig_rates.png"
+BURST_DIAGNOSTIC_MD = "burst_diagnostic.md"
 #: The report's files, in the order it writes them.
 REPORT_FILES = (TABLE1_MD, TABLE1_CSV, TIMING_GAIN_MD, TIMING_GAIN_CSV, FRONTIER_CSV, FIG2_FILE)
 #: ``ssmdp.paper_victims``'s record of the pipeline on the paper's victims, and its table.

@@ -767,17 +767,9 @@ Artefact: `results/burst_diagnostic.md`.""",
         ),
         (
             "code",
-            """from ssmdp.io import atomic_save
-from ssmdp.layout import TaskDirs
-from ssmdp.report import burst_diagnostic_table
-from ssmdp.sarsa_fits import DIAGNOSTIC_FILE
+            """from ssmdp.diagnostic_report import write_burst_diagnostic_report
 
-dirs = {t: TaskDirs.of(t) for t in params.burst_diagnostic.tasks}
-diagnostic = {t: pd.read_csv(dirs[t].burst_diagnostic / "summary.csv") for t in dirs}
-by_fit = {t: pd.read_csv(TaskDirs.of(t).sarsa_fits / DIAGNOSTIC_FILE) for t in params.sarsa_fits.tasks}
-diagnostic_md = burst_diagnostic_table(diagnostic, by_fit)
-atomic_save(Path(results_dir) / "burst_diagnostic.md", lambda p: p.write_text(diagnostic_md))
-display(Markdown(diagnostic_md))""",
+display(Markdown(write_burst_diagnostic_report(params, Path("data"), Path(results_dir))))""",
         ),
         ("code", 'print(readings.report(read_json(Path(results_dir) / "metrics.json"), versus))'),
     ],
