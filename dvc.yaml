@@ -743,7 +743,6 @@ stages:
       - ssmdp/report.py
       - ssmdp/rollout.py
       - ssmdp/sarsa.py
-      - ssmdp/sarsa_training.py
       - ssmdp/seeds.py
       - ssmdp/ss_mdp.py
       - ssmdp/timing_baselines.py
