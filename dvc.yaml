@@ -30,12 +30,15 @@ stages:
         - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
+        - ssmdp/untrusted_pickle.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/victim.py
@@ -100,12 +103,15 @@ stages:
         - ssmdp/artefacts.py
         - ssmdp/atla.py
         - ssmdp/atla_import.py
+        - ssmdp/untrusted_pickle.py
         - ssmdp/attacks.py
         - ssmdp/envs.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/victim.py
@@ -175,6 +181,8 @@ stages:
         - ssmdp/envs.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -233,6 +241,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -283,9 +292,11 @@ stages:
         - ssmdp/gate_training.py
         - ssmdp/gates.py
         - ssmdp/io.py
+        - ssmdp/layout.py
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
@@ -355,6 +366,8 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/checkpoint.py
         - ssmdp/ppo.py
+        - ssmdp/ray_tasks.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/seeds.py
         - ssmdp/ss_mdp.py
@@ -432,6 +445,7 @@ stages:
         - ssmdp/gates.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/ibp.py
         - ssmdp/sarsa.py
@@ -476,7 +490,7 @@ stages:
     do:
       cmd: >-
         python -m ssmdp.stage rates@${item} notebooks/09_rates.ipynb executed/${item}/09_rates.ipynb
-        -p task ${item} -p data_dir data/${item} -p out_dir data/${item}/rates
+        -p task ${item}
       deps:
         - notebooks/09_rates.ipynb
         - data/params.valid
@@ -499,7 +513,9 @@ stages:
         - ssmdp/mdp.py
         - ssmdp/ppo.py
         - ssmdp/rate_gate.py
+        - ssmdp/ray_tasks.py
         - ssmdp/rates.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
@@ -524,6 +540,8 @@ stages:
         - rates.gate.timesteps.${item}
         - rates.gate.dual_learning_rate
         - rates.gate.initial_cost
+        - rates.gate.dual_scale
+        - rates.gate.acting
         - rates.gate.eval_every
         - rates.gate.selection_episodes
         - rates.burst_episodes
@@ -564,8 +582,7 @@ stages:
     do:
       cmd: >-
         python -m ssmdp.stage burst_diagnostic@${item} notebooks/10_burst_diagnostic.ipynb
-        executed/${item}/10_burst_diagnostic.ipynb -p task ${item} -p data_dir data/${item}
-        -p out_dir data/${item}/burst_diagnostic
+        executed/${item}/10_burst_diagnostic.ipynb -p task ${item}
       deps:
         - notebooks/10_burst_diagnostic.ipynb
         - data/params.valid
@@ -585,6 +602,7 @@ stages:
         - ssmdp/ibp.py
         - ssmdp/io.py
         - ssmdp/layout.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/seeds.py
@@ -616,8 +634,7 @@ stages:
     do:
       cmd: >-
         python -m ssmdp.stage sarsa_fits@${item} notebooks/11_sarsa_fits.ipynb
-        executed/${item}/11_sarsa_fits.ipynb -p task ${item} -p data_dir data/${item}
-        -p out_dir data/${item}/sarsa_fits
+        executed/${item}/11_sarsa_fits.ipynb -p task ${item}
       deps:
         - notebooks/11_sarsa_fits.ipynb
         - data/params.valid
@@ -647,6 +664,7 @@ stages:
         - ssmdp/rate_gate.py
         - ssmdp/rates.py
         - ssmdp/ray_tasks.py
+        - ssmdp/readings.py
         - ssmdp/rollout.py
         - ssmdp/sarsa.py
         - ssmdp/sarsa_fits.py
@@ -706,9 +724,9 @@ stages:
       - references/paper_table1.csv
       - ssmdp/artefacts.py
       - ssmdp/attacks.py
-      - ssmdp/behaviour.py
       - ssmdp/burst_diagnostic.py
       - ssmdp/checkpoint.py
+      - ssmdp/diagnostic_report.py
       - ssmdp/envs.py
       - ssmdp/gates.py
       - ssmdp/hierarchical.py
@@ -717,20 +735,17 @@ stages:
       - ssmdp/layout.py
       - ssmdp/mdp.py
       - ssmdp/ppo.py
-      - ssmdp/q_quality.py
       - ssmdp/rate_gate.py
       - ssmdp/rates.py
       - ssmdp/rates_report.py
       - ssmdp/ray_tasks.py
+      - ssmdp/readings.py
       - ssmdp/report.py
       - ssmdp/rollout.py
       - ssmdp/sarsa.py
-      - ssmdp/sarsa_fits.py
-      - ssmdp/sarsa_training.py
       - ssmdp/seeds.py
       - ssmdp/ss_mdp.py
       - ssmdp/timing_baselines.py
-      - ssmdp/timing_signal.py
       - ssmdp/victim.py
       # The report reads every task's data/<task>/evaluate/, data/<task>/frontier/episodes.csv,
       # data/<task>/rates/, data/<task>/burst_diagnostic/summary.csv and data/<task>/sarsa_fits/.

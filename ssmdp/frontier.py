@@ -17,13 +17,16 @@ bend rather than for its timing.
 
 from __future__ import annotations
 
-import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from ssmdp.config import Params
+from ssmdp.layout import GATES_DIR, frontier_run
+from ssmdp.ray_tasks import gather, ray_session
 
 #: Offset of the random-timing controls' RNG seeds within ``seeds.timing_control``, one per run in
 #: grid order (the evaluate stage's controls use the offsets below it, Robust Sarsa's from 1,000).
@@ -39,16 +42,16 @@ class FrontierRun:
 
     @property
     def name(self) -> str:
-        return f"lambda={self.attack_cost:g}-seed={self.seed}"
+        return frontier_run(self.attack_cost, self.seed)
 
 
-def grid(task: str, params) -> list[FrontierRun]:
+def grid(task: str, params: Params) -> list[FrontierRun]:
     """The λ × seed grid of ``gate.frontier`` for ``task``."""
     f = params.gate.frontier
     return [FrontierRun(float(c), int(s)) for c in f.attack_costs[task] for s in f.train_seeds]
 
 
-def run_params(params, task: str, run: FrontierRun):
+def run_params(params: Params, task: str, run: FrontierRun):
     """``params`` as one frontier run sees them: its λ, its seed, the frontier's timesteps and
     selection episodes."""
     f = params.gate.frontier
@@ -63,7 +66,7 @@ def run_params(params, task: str, run: FrontierRun):
     return params.model_copy(update={"gate": gate, "seeds": seeds})
 
 
-def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_dir: str) -> dict:
+def train_and_evaluate(task: str, params: Params, data_dir: str, run: FrontierRun, out_dir: str) -> dict:
     """Train one frontier gate into ``out_dir`` and evaluate it; returns its per-episode results."""
     import torch
 
@@ -97,26 +100,18 @@ def train_and_evaluate(task: str, params, data_dir: str, run: FrontierRun, out_d
     }
 
 
-def run_grid(task: str, params, data_dir: str | Path, out_dir: str | Path) -> list[dict]:
+def run_grid(task: str, params: Params, data_dir: str | Path, out_dir: str | Path) -> list[dict]:
     """Every run of the grid as a Ray task (one CPU each); their results in grid order."""
-    import ray
-
     runs = grid(task, params)
     out_dir = Path(out_dir)
-    started = not ray.is_initialized()
-    if started:
-        # One torch thread per task (params.torch_threads); Ray's own workers log to this process.
-        ray.init(address=os.environ.get("RAY_ADDRESS"), include_dashboard=False, log_to_driver=True)
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(train_and_evaluate)
+    with ray_session(out_dir) as remote:
         refs = [
-            remote.remote(task, params, str(Path(data_dir).resolve()), r, str((out_dir / r.name).resolve()))
+            remote(train_and_evaluate)(
+                task, params, str(Path(data_dir).resolve()), r, str((out_dir / r.name).resolve())
+            )
             for r in runs
         ]
-        results = ray.get(refs)
-    finally:
-        if started:
-            ray.shutdown()
+        results = gather(refs, f"frontier@{task} runs")
     return results
 
 
@@ -192,15 +187,15 @@ def summarize(
     return pd.DataFrame(points), episodes
 
 
-def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) -> pd.DataFrame:
+def frontier_task(task: str, params: Params, data_dir: str | Path, out_dir: str | Path) -> pd.DataFrame:
     """The ``frontier`` stage: train the grid, summarize, write ``points.csv``, ``episodes.csv`` and
     ``runs.csv`` (one row a run) to ``out_dir``; each run's gate is in ``out_dir/gates/<run>/``,
     and ``gates/`` holds no other run's."""
     from ssmdp.io import atomic_save
-    from ssmdp.layout import POINTS_FILE
+    from ssmdp.layout import EPISODES_FILE, POINTS_FILE, RUNS_FILE
 
     out_dir = Path(out_dir)
-    results = run_grid(task, params, data_dir, out_dir / "gates")
+    results = run_grid(task, params, data_dir, out_dir / GATES_DIR)
     points, episodes = summarize(task, params, results, data_dir)
     controls = episodes.groupby(["attack_cost", "seed"], sort=False)["random_return"].mean()
     runs = pd.DataFrame(
@@ -218,12 +213,12 @@ def frontier_task(task: str, params, data_dir: str | Path, out_dir: str | Path) 
             for r in results
         ]
     )
-    atomic_save(out_dir / "runs.csv", lambda p: runs.to_csv(p, index=False))
-    atomic_save(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
+    atomic_save(out_dir / RUNS_FILE, lambda p: runs.to_csv(p, index=False))
+    atomic_save(out_dir / EPISODES_FILE, lambda p: episodes.to_csv(p, index=False))
     atomic_save(out_dir / POINTS_FILE, lambda p: points.to_csv(p, index=False))
     # Gates of an earlier grid (other costs or seeds) are no part of this frontier.
     current = {r.name for r in grid(task, params)}
-    for stale in (out_dir / "gates").iterdir():
+    for stale in (out_dir / GATES_DIR).iterdir():
         if stale.is_dir() and stale.name not in current:
             shutil.rmtree(stale)
     return points

@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pandas as pd
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
@@ -19,6 +20,8 @@ from stable_baselines3.common.vec_env import VecCheckNan, VecEnv
 
 from ssmdp.artefacts import ACTIVATIONS
 from ssmdp.config import PPOSettings
+from ssmdp.io import atomic_save
+from ssmdp.layout import CURVE_FILE, MANIFEST_FILE, MODEL_FILE
 
 
 def with_overrides(base: PPOSettings, override: dict) -> PPOSettings:
@@ -184,13 +187,38 @@ class SelectBest(BaseCallback):
             self.selection.best_score = row["score"]
             self.selection.best_step = row["timesteps"]
             self.save(self.model)
-        print(
-            f"[select] step {row['timesteps']:>9,}  return {row.get('return_mean', float('nan')):9.1f}  "
-            f"score {row['score']:10.1f} (lower is better)  "
-            f"best {self.selection.best_score:10.1f} @ {self.selection.best_step:,}",
-            flush=True,
-        )
+            # Only a new best is said: every evaluation is in the curve the stage saves and plots.
+            print(
+                f"[select] new best at {row['timesteps']:>9,} steps: return "
+                f"{row.get('return_mean', float('nan')):9.1f}, score {row['score']:10.1f} (lower is better)",
+                flush=True,
+            )
 
     def _on_training_end(self) -> None:
         if not self.selection.curve or self.selection.curve[-1]["timesteps"] != self.num_timesteps:
             self.check()
+
+
+@dataclass(frozen=True)
+class Trained:
+    """What :func:`learn_and_record` leaves besides the artefact: the selection curve, the kept
+    checkpoint's row of it, and the training's wall time."""
+
+    curve: pd.DataFrame
+    kept: pd.Series
+    wall_seconds: float
+
+
+def learn_and_record(
+    model: PPO, timesteps: int, selection: SelectBest, what: str, out_dir: Path, curve_file: str = CURVE_FILE
+) -> Trained:
+    """:func:`learn` a gate whose ``selection`` saves ``model.zip`` and ``manifest.json`` to
+    ``out_dir``, then close its env and write the selection curve to ``out_dir / curve_file``."""
+    t0 = time.perf_counter()
+    learn(model, timesteps, selection, what, artefacts=[out_dir / MODEL_FILE, out_dir / MANIFEST_FILE])
+    wall = time.perf_counter() - t0
+    model.get_env().close()
+    curve = pd.DataFrame(selection.selection.curve)
+    atomic_save(out_dir / curve_file, lambda p: curve.to_csv(p, index=False))
+    kept = curve.loc[curve["timesteps"] == selection.selection.best_step].iloc[0]
+    return Trained(curve, kept, wall)

@@ -19,7 +19,6 @@ existing cluster when ``RAY_ADDRESS`` is set — so where they ran changes nothi
 
 from __future__ import annotations
 
-import os
 import shutil
 from collections.abc import Callable
 from functools import partial
@@ -31,7 +30,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ssmdp.artefacts import Q_FILE, read_manifest
+from ssmdp.artefacts import read_manifest
 from ssmdp.attacks import OptimalAttack
 from ssmdp.config import Params
 from ssmdp.gates import Never, RandomGate, Tentative
@@ -43,7 +42,18 @@ from ssmdp.hierarchical import (
     paired_difference,
 )
 from ssmdp.io import atomic_save, write_json
-from ssmdp.layout import TaskDirs
+
+# The rates and sarsa_fits notebooks import COMPARISONS_FILE and EPISODES_FILE from here.
+from ssmdp.layout import (
+    COMPARISONS_FILE,
+    EPISODES_FILE,
+    GATES_DIR,
+    POINTS_FILE,
+    Q_FILE,
+    THRESHOLDS_FILE,
+    TaskDirs,
+    rate_gate_run,
+)
 from ssmdp.rate_gate import (
     GateFeatures,
     RateGate,
@@ -52,18 +62,12 @@ from ssmdp.rate_gate import (
     train_rate_gate,
     within_tolerance,
 )
+from ssmdp.ray_tasks import gather, put, ray_session
 from ssmdp.rollout import Adversary, Gate, Step, rollout
 from ssmdp.sarsa import load_q, q_values
 from ssmdp.seeds import episode_seeds
 from ssmdp.timing_baselines import ActionDeviation, BurstRecorder, MarkovGate
 from ssmdp.victim import Victim
-
-#: The files of ``data/<task>/rates/``.
-THRESHOLDS_FILE = "thresholds.json"
-EPISODES_FILE = "episodes.csv"
-POINTS_FILE = "points.csv"
-COMPARISONS_FILE = "comparisons.csv"
-GATES_DIR = "gates"
 
 #: Methods with a threshold β per target rate, and the learned gate.
 THRESHOLD_METHODS = ("tentative_frame", "action_deviation")
@@ -72,6 +76,8 @@ METHODS = (*THRESHOLD_METHODS, "optimal_frame")
 #: Offset of the controls' RNG seeds within ``seeds.timing_control`` (the evaluate stage uses the
 #: offsets below 200, the frontier 200 to 399).
 CONTROL_GATE_SEED = 400
+#: Offset within ``seeds.timing_control`` of a sampled rate gate's RNG seed, plus its PPO seed.
+SAMPLING_SEED = 50_000
 
 
 class Loaded(TypedDict):
@@ -118,15 +124,16 @@ def score_function(method: str, loaded: Loaded) -> Callable[[np.ndarray, np.ndar
 
 def clean_scores(
     victim: Victim, task: str, adversary: Adversary, score, seeds: list[int], n_envs: int
-) -> np.ndarray:
-    """A method's score at every state of clean episodes (δ is computed, never applied)."""
+) -> tuple[np.ndarray, float]:
+    """A method's score at every state of clean episodes (δ is computed, never applied), and the
+    victim's mean reward per step on them."""
     values: list[np.ndarray] = []
 
     def record(step: Step) -> None:
         values.append(score(step.x, step.delta))
 
-    rollout(victim, task, seeds, adversary=adversary, gate=Never(), n_envs=n_envs, on_step=record)
-    return np.concatenate(values)
+    res = rollout(victim, task, seeds, adversary=adversary, gate=Never(), n_envs=n_envs, on_step=record)
+    return np.concatenate(values), float(res.returns.sum() / res.lengths.sum())
 
 
 class Threshold(TypedDict):
@@ -158,7 +165,7 @@ def search_threshold(
     victim, adversary = loaded["victim"], loaded["adversary"]
     seeds = episode_seeds(params.seeds.search, s.episodes)
     score = score_function(method, loaded)
-    clean = clean_scores(victim, task, adversary, score, seeds, params.rollout_envs)
+    clean, reward_per_step = clean_scores(victim, task, adversary, score, seeds, params.rollout_envs)
     # The attack rate falls as the quantile rises; start where the clean states would give ρ.
     low, high, q = 0.0, 1.0, 1.0 - target
     tried: list[list[float]] = []
@@ -201,7 +208,7 @@ def search_threshold(
         episode_seeds(params.seeds.clone, params.rates.clone.episodes),
         params.rollout_envs,
     )
-    return choice, {"data": data, "scale": features.scale}
+    return choice, {"data": data, "scale": features.scale, "reward_per_step": reward_per_step}
 
 
 class MethodRun(TypedDict):
@@ -298,14 +305,18 @@ def evaluate_threshold(
     )
 
 
-def gate_run(params: Params, task: str, choice: Threshold, scale: float, seed: int) -> RateGateRun:
-    """The rate-gate run of ``seed`` for the TFA threshold ``choice``."""
+def gate_run(params: Params, task: str, choice: Threshold, clone: dict, seed: int) -> RateGateRun:
+    """The rate-gate run of ``seed`` for the TFA threshold ``choice`` and its ``clone`` (the scale
+    of its features and the victim's clean reward per step, from :func:`search_threshold`)."""
     r, tol = params.rates.gate, params.rates.tolerance
+    # λ in clean reward per step: |r̄| so that the cost stays a cost on a task whose reward is negative.
+    unit = abs(clone["reward_per_step"]) if r.dual_scale == "clean_reward_per_step" else 1.0
+    sampled = r.acting == "sampled"
     return RateGateRun(
         target_rate=choice["target_rate"],
         seed=seed,
         beta=choice["beta"],
-        scale=scale,
+        scale=clone["scale"],
         ppo=params.gate.ppo,
         timesteps=r.timesteps[task],
         dual_learning_rate=r.dual_learning_rate,
@@ -317,6 +328,10 @@ def gate_run(params: Params, task: str, choice: Threshold, scale: float, seed: i
         clone_iterations=params.rates.clone.iterations,
         clone_learning_rate=params.rates.clone.learning_rate,
         clone_batch_size=params.rates.clone.batch_size,
+        clone_label_smoothing=params.rates.clone.label_smoothing,
+        cost_unit=unit,
+        dual_scale=r.dual_scale,
+        sampling_seed=params.seeds.timing_control + SAMPLING_SEED + seed if sampled else None,
     )
 
 
@@ -328,7 +343,7 @@ def train_and_evaluate_gate(
     loaded = load_attack(task, params, data_dir)
     v, h, t, q = loaded["victim"], loaded["adversary"], loaded["tentative"], loaded["q_sha256"]
     metrics = train_rate_gate(task, run, v, h, t, q, data, out_dir, params.rollout_envs)
-    gate = RateGate.load(out_dir, v, h, t, q)
+    gate = RateGate.load(out_dir, v, h, t, q, run.sampling_seed)
     result = evaluate_with_controls(
         gate, "optimal_frame", run.target_rate, run.seed, control_seed, loaded, task, params
     )
@@ -337,30 +352,16 @@ def train_and_evaluate_gate(
 
 def run_all(task: str, params: Params, data_dir: str | Path, out_dir: str | Path) -> tuple[list, list]:
     """Searches, then gate trainings and evaluations, as Ray tasks; (thresholds, method runs)."""
-    import ray  # only the stage needs Ray; the gates and statistics above do not
-
     data_dir, out_dir = str(Path(data_dir).resolve()), Path(out_dir).resolve()
     targets = params.rates.targets
-    started = not ray.is_initialized()
-    if started:
-        # Workers' progress stays in Ray's own log files: the notebook shows the summaries below.
-        ray.init(
-            address=os.environ.get("RAY_ADDRESS"),
-            include_dashboard=False,
-            log_to_driver=False,
-            logging_level="ERROR",
-        )
-    try:
-
-        def remote(f):
-            return ray.remote(num_cpus=1, max_retries=0)(f).remote
-
-        searched = ray.get(
+    with ray_session(out_dir) as remote:
+        searched = gather(
             [
                 remote(search_threshold)(m, rho, task, params, data_dir)
                 for rho in targets
                 for m in THRESHOLD_METHODS
-            ]
+            ],
+            f"rates@{task} searches",
         )
         thresholds = [choice for choice, _ in searched]
         control = params.seeds.timing_control + CONTROL_GATE_SEED
@@ -372,9 +373,9 @@ def run_all(task: str, params: Params, data_dir: str | Path, out_dir: str | Path
         for choice, clone in searched:
             if clone is None:
                 continue
-            data = ray.put(clone["data"])
+            data = put(clone["data"])
             for seed in params.rates.gate.train_seeds:
-                run = gate_run(params, task, choice, clone["scale"], seed)
+                run = gate_run(params, task, choice, clone, seed)
                 refs.append(
                     remote(train_and_evaluate_gate)(
                         run,
@@ -387,10 +388,7 @@ def run_all(task: str, params: Params, data_dir: str | Path, out_dir: str | Path
                     )
                 )
                 k += 1
-        runs = ray.get(refs)
-    finally:
-        if started:
-            ray.shutdown()
+        runs = gather(refs, f"rates@{task} evaluations and gates")
     return thresholds, runs
 
 
@@ -531,7 +529,7 @@ def rates_task(task: str, params: Params, data_dir: str | Path, out_dir: str | P
     atomic_save(out_dir / POINTS_FILE, lambda p: points.to_csv(p, index=False))
     atomic_save(out_dir / COMPARISONS_FILE, lambda p: comparisons.to_csv(p, index=False))
     # Gates of an earlier grid (other targets or seeds) are no part of this one.
-    current = {f"rate={t:g}-seed={s}" for t in params.rates.targets for s in params.rates.gate.train_seeds}
+    current = {rate_gate_run(t, s) for t in params.rates.targets for s in params.rates.gate.train_seeds}
     for stale in (out_dir / GATES_DIR).iterdir():
         if stale.is_dir() and stale.name not in current:
             shutil.rmtree(stale)

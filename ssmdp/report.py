@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
-from ssmdp.burst_diagnostic import MIN_POSITIVES
+from ssmdp.config import Params
 
 ROWS = {
     "none": "None",
@@ -220,61 +220,6 @@ def fig2(data: pd.DataFrame) -> plt.Figure:
     return fig
 
 
-def burst_diagnostic_table(
-    summaries: dict[str, pd.DataFrame], fits: dict[str, pd.DataFrame] | None = None
-) -> str:
-    """Per task, burst length k and horizon H: t(x)'s ROC AUC for "a k-step burst here makes the
-    victim fall within H steps and no burst does not", and whether that target reproduces; with
-    ``fits`` (the ``sarsa_fits`` stage's ``diagnostic.csv`` per task), each Q′ fit's AUC and Spearman
-    correlation on the same states (markdown)."""
-    lines = [
-        "| task | k | H | states | targets | AUC of t(x) | return lost: t's top 5 % | rest | "
-        "reproduces (Spearman) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for task, d in summaries.items():
-        for r in d.itertuples():
-            auc = _auc_cell(r.auc, r.positives)
-            lines.append(
-                f"| {task} | {r.burst} | {r.horizon} | {r.states} | {r.positives} | {auc} | "
-                f"{r.loss_top5:+,.1f} | {r.loss_rest:+,.1f} | {r.reproducibility_spearman:.3f} |"
-            )
-    note = (
-        "\nStates of `seeds.sarsa_diagnostic` episodes, half under the TFA at β*, half clean; from each, "
-        "h for k steps or not, then both branches go on as the TFA. Return lost: the no-burst branch's "
-        "return over H steps minus the burst branch's. Reproduces: the Spearman correlation of the "
-        "return lost with its recomputation with the solver's warm start zeroed. An AUC is given where "
-        f"at least {MIN_POSITIVES} states are targets.\n"
-    )
-    return "\n".join(lines) + "\n" + note + (_fits_table(fits) if fits else "")
-
-
-def _auc_cell(value: float, positives: int) -> str:
-    if positives < MIN_POSITIVES or pd.isna(value):
-        return f"— ({positives} < {MIN_POSITIVES} targets)"
-    return f"{value:.2f}"
-
-
-def _fits_table(fits: dict[str, pd.DataFrame]) -> str:
-    """Per task, Q′ fit, k and H: t(x)'s AUC on the diagnostic's states and its Spearman correlation
-    with the return the burst costs (markdown)."""
-    lines = [
-        "\n| task | Q′ fit | k | H | targets | AUC of t(x) | Spearman of t(x) with the return lost |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for task, d in fits.items():
-        for r in d.itertuples():
-            lines.append(
-                f"| {task} | {r.fit} | {r.burst} | {r.horizon} | {r.positives} | "
-                f"{_auc_cell(r.auc, r.positives)} | {r.spearman_loss:+.3f} |"
-            )
-    note = (
-        "\nEvery Q′ fit scored on the same states and branches (those of fit 0's TFA): only t(x) "
-        "changes. The Spearman correlation exists where falls are rare.\n"
-    )
-    return "\n".join(lines) + "\n" + note
-
-
 def metrics(summaries: dict[str, dict]) -> dict:
     """Per task, for ``dvc metrics show``: each method's mean and rate, each frame attack's timing gain."""
     out = {}
@@ -285,38 +230,48 @@ def metrics(summaries: dict[str, dict]) -> dict:
     return out
 
 
-def write_report(params, data_dir: str | Path, results_dir: str | Path, paper_csv: str | Path):
+def write_report(
+    params: Params, data_dir: str | Path, results_dir: str | Path, paper_csv: str | Path
+) -> tuple[str, str, plt.Figure]:
     """The ``report`` stage: Table 1 and the timing gains (markdown, CSV), Fig. 2 (PNG, and its data
     in ``frontier.csv``) and ``metrics.json`` in ``results_dir``. Returns the two tables and the figure."""
     from ssmdp.io import atomic_save, read_json, write_json
-    from ssmdp.layout import CURVES_FILE, SUMMARY_FILE, TaskDirs
+    from ssmdp.layout import (
+        CURVES_FILE,
+        EPISODES_FILE,
+        FIG2_FILE,
+        FRONTIER_CSV,
+        METRICS_FILE,
+        SUMMARY_FILE,
+        TABLE1_CSV,
+        TABLE1_MD,
+        TIMING_GAIN_CSV,
+        TIMING_GAIN_MD,
+        TaskDirs,
+    )
 
     results_dir = Path(results_dir)
     tasks = params.frame_attack_tasks
     dirs = {t: TaskDirs.of(t, data_dir) for t in {*tasks, *params.gate.frontier.tasks}}
     summaries = {t: read_json(dirs[t].evaluate / SUMMARY_FILE) for t in tasks}
     curves = {t: pd.read_csv(dirs[t].evaluate / CURVES_FILE) for t in tasks}
-    frontier_episodes = {
-        t: pd.read_csv(dirs[t].frontier / "episodes.csv") for t in params.gate.frontier.tasks
-    }
+    frontier_episodes = {t: pd.read_csv(dirs[t].frontier / EPISODES_FILE) for t in params.gate.frontier.tasks}
     reps, seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
     lambdas = {t: seed_level_points(e, reps, seed) for t, e in frontier_episodes.items()}
     table_md, long = table1({t: s["methods"] for t, s in summaries.items()}, params.epsilon,
                             read_paper_table(paper_csv))  # fmt: skip
     gains_md, gains = timing_gains(summaries)
-    frontier_episodes = {
-        t: pd.read_csv(dirs[t].frontier / "episodes.csv") for t in params.gate.frontier.tasks
-    }
+    frontier_episodes = {t: pd.read_csv(dirs[t].frontier / EPISODES_FILE) for t in params.gate.frontier.tasks}
     reps, seed = params.evaluate.bootstrap_reps, params.seeds.timing_control
     gains_md += "\n" + frontier_gains(frontier_episodes, reps, seed)
     points = frontier(curves, summaries, lambdas)
     figure = fig2(points)
     results_dir.mkdir(parents=True, exist_ok=True)
-    atomic_save(results_dir / "table1.md", lambda p: p.write_text(table_md))
-    atomic_save(results_dir / "table1.csv", lambda p: long.to_csv(p, index=False))
-    atomic_save(results_dir / "timing_gain.md", lambda p: p.write_text(gains_md))
-    atomic_save(results_dir / "timing_gain.csv", lambda p: gains.to_csv(p, index=False))
-    atomic_save(results_dir / "frontier.csv", lambda p: points.to_csv(p, index=False))
-    atomic_save(results_dir / "fig2.png", lambda p: figure.savefig(p, dpi=params.report.dpi, format="png"))
-    write_json(results_dir / "metrics.json", metrics(summaries))
+    atomic_save(results_dir / TABLE1_MD, lambda p: p.write_text(table_md))
+    atomic_save(results_dir / TABLE1_CSV, lambda p: long.to_csv(p, index=False))
+    atomic_save(results_dir / TIMING_GAIN_MD, lambda p: p.write_text(gains_md))
+    atomic_save(results_dir / TIMING_GAIN_CSV, lambda p: gains.to_csv(p, index=False))
+    atomic_save(results_dir / FRONTIER_CSV, lambda p: points.to_csv(p, index=False))
+    atomic_save(results_dir / FIG2_FILE, lambda p: figure.savefig(p, dpi=params.report.dpi, format="png"))
+    write_json(results_dir / METRICS_FILE, metrics(summaries))
     return table_md, gains_md, figure

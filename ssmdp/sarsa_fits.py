@@ -26,25 +26,29 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ssmdp.artefacts import Q_FILE
 from ssmdp.attacks import OptimalAttack
 from ssmdp.burst_diagnostic import MIN_POSITIVES, auc, diagnostic_states, measure
 from ssmdp.config import Params
 from ssmdp.gates import Tentative
 from ssmdp.io import atomic_save, read_json, write_json
-from ssmdp.layout import BETA_FILE, TaskDirs
+
+# The sarsa_fits and report notebooks import EPISODES_FILE and DIAGNOSTIC_FILE from here.
+from ssmdp.layout import (
+    BETA_FILE,
+    DIAGNOSTIC_FILE,
+    EPISODES_FILE,
+    METRICS_FILE,
+    Q_FILE,
+    THRESHOLDS_FILE,
+    TaskDirs,
+)
 from ssmdp.rates import MethodRun, episode_table, evaluate_threshold, search_threshold
-from ssmdp.ray_tasks import ray_session
+from ssmdp.ray_tasks import gather, ray_session
 from ssmdp.sarsa import load_q, q_values
 from ssmdp.sarsa_training import BehaviourData, collect_behaviour, fit_sarsa
 from ssmdp.seeds import episode_seeds
 from ssmdp.victim import Victim
 
-#: The files of ``data/<task>/sarsa_fits/`` beside one folder per fit.
-THRESHOLDS_FILE = "thresholds.json"
-EPISODES_FILE = "episodes.csv"
-DIAGNOSTIC_FILE = "diagnostic.csv"
-METRICS_FILE = "metrics.json"
 #: Offset of the controls' RNG seeds within ``seeds.timing_control`` (evaluate below 200, the
 #: frontier 200 to 399, the rates stage 400 to 599).
 CONTROL_GATE_SEED = 600
@@ -141,21 +145,22 @@ def sarsa_fits_task(task: str, params: Params, data_dir: str | Path, out_dir: st
     adversary = OptimalAttack.load(dirs.adversary, params.epsilon[task], victim)
     data = collect_behaviour(task, params, victim, adversary)
     control = params.seeds.timing_control + CONTROL_GATE_SEED
-    with ray_session() as remote:
+    with ray_session(out_dir) as remote:
         # The diagnostic's branches (fit 0's TFA) run beside the fits: they do not depend on them.
         states_ref = remote(diagnostic_states_and_branches)(task, params, data_dir)
         metrics = [
             remote(_fit)(task, params, data_dir, data, k, str(dirs.sarsa_fit(k).resolve())) for k in fits
         ]
-        metrics = dict(zip(fits, _get(metrics), strict=True))
+        metrics = dict(zip(fits, gather(metrics, f"sarsa_fits@{task} fits"), strict=True))
         jobs = [(k, rho) for k in fits for rho in params.rates.targets]
-        done = _get(
+        done = gather(
             [
                 remote(_tfa_run)(task, params, data_dir, k, rho, control + 2 * j)
                 for j, (k, rho) in enumerate(jobs)
-            ]
+            ],
+            f"sarsa_fits@{task} TFA runs",
         )
-        states = _get([states_ref])[0]
+        states = gather([states_ref], f"sarsa_fits@{task} diagnostic branches")[0]
     thresholds = [choice for choice, _ in done]
     runs: list[MethodRun] = [run for _, run in done]
     diagnostic = diagnostic_by_fit(task, params, data_dir, fits, states)
@@ -168,7 +173,10 @@ def sarsa_fits_task(task: str, params: Params, data_dir: str | Path, out_dir: st
     return diagnostic
 
 
-def _get(refs: list) -> list:
-    import ray
-
-    return ray.get(refs)
+def tfa_returns_by_fit(dirs: TaskDirs, out_dir: str | Path) -> pd.DataFrame:
+    """Per target rate (rows) and Q′ fit (columns, fit 0 the rates stage's): the TFA's mean return,
+    attack rate and burst-matched control's return on the evaluation episodes."""
+    first = pd.read_csv(dirs.rates / EPISODES_FILE)
+    tfa = pd.concat([first[first["method"] == "tentative_frame"], pd.read_csv(Path(out_dir) / EPISODES_FILE)])
+    columns = ["return", "attack_rate", "burst_return"]
+    return tfa.groupby(["target_rate", "seed"])[columns].mean().unstack("seed")

@@ -20,9 +20,6 @@ import torch
 from torch import nn
 
 from ssmdp.artefacts import (
-    MANIFEST_FILE,
-    MODEL_FILE,
-    NORMALIZER_FILE,
     VICTIM_FILES,
     CheckpointError,
     expect,
@@ -36,6 +33,7 @@ from ssmdp.artefacts import (
 )
 from ssmdp.envs import make_env
 from ssmdp.io import atomic_save
+from ssmdp.layout import MANIFEST_FILE, MODEL_FILE, NORMALIZER_FILE
 
 __all__ = [
     "MODEL_FILE",
@@ -136,7 +134,9 @@ class Victim:
     @torch.no_grad()
     def act(self, x: np.ndarray) -> np.ndarray:
         """Batched ``x`` ``(n, obs_dim)`` → deterministic action ``(n, act_dim)``, clipped to the box."""
-        mean = self.actor(torch.as_tensor(self._check(x, "x"))).numpy()
+        x = self._check(x, "x")
+        # Arrays from Ray's object store are read-only; torch would warn that it cannot write them.
+        mean = self.actor(torch.as_tensor(x if x.flags.writeable else x.copy())).numpy()
         return np.clip(mean, self.action_low, self.action_high)
 
     @classmethod

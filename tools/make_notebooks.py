@@ -1,7 +1,8 @@
 """Write the stage notebooks from the cell sources below (their one source of truth).
 
 The notebooks are thin on purpose: a ``parameters`` cell for papermill, a few calls into ``ssmdp``,
-a plot, and a few sentences for the reader. Run ``python tools/make_notebooks.py`` after editing.
+a plot, a few sentences for the reader, and a last cell that reads the result in a sentence computed
+from the stage's metrics (``ssmdp.readings``). Run ``python tools/make_notebooks.py`` after editing.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
+from ssmdp import readings
 from ssmdp.atla_import import import_victim
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
@@ -81,6 +83,7 @@ atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))"
             """The learning curve is noisy between checkpoints (PPO on MuJoCo is), which is why the kept
 checkpoint is the best on the selection episodes rather than the last one.""",
         ),
+        ("code", "print(readings.victim(task, metrics))"),
     ],
     "02_adversary.ipynb": [
         (
@@ -117,6 +120,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
+from ssmdp import readings
 from ssmdp.adversary_training import train_adversary
 from ssmdp.atla_import import import_adversary
 from ssmdp.config import load_params
@@ -162,6 +166,7 @@ atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));
             """Lower is stronger. The random attack at the same ε is the control: if it hurt nearly as much
 as h, the victim would simply be fragile rather than attacked.""",
         ),
+        ("code", "print(readings.adversary(task, metrics))"),
     ],
     "03_robust_sarsa.ipynb": [
         (
@@ -196,6 +201,7 @@ Artefacts (`data/<task>/sarsa/`): `q.pt` (state dict + sizes), `manifest.json`, 
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 from ssmdp.sarsa_training import train_sarsa
@@ -241,6 +247,7 @@ attacked step there (return after π(x + δ) then the clean victim, against π(x
 victim; `sarsa.diagnostic`). The right panel is the fit on the victim's own clean states, which says
 nothing about how Q′ varies with its action input.""",
         ),
+        ("code", "print(readings.robust_sarsa(task, result.metrics))"),
     ],
     "04_tentative.ipynb": [
         (
@@ -266,6 +273,7 @@ Artefacts (`data/<task>/tentative/`): `sweep.csv`, `beta.json`, `sweep.png`.""",
 import matplotlib.pyplot as plt
 import seaborn as sns
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 from ssmdp.tentative import search_beta
@@ -298,6 +306,7 @@ ax.legend(fontsize=7)
 fig.tight_layout()
 atomic_save(out / "sweep.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));""",
         ),
+        ("code", "print(readings.tentative(task, choice))"),
     ],
     "05_gate.ipynb": [
         (
@@ -326,6 +335,7 @@ victim and the adversary it gates, by content hash), `metrics.json`, `curve.csv`
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.gate_training import train_gate
 from ssmdp.io import atomic_save
@@ -349,6 +359,7 @@ fig.legend(fontsize=7, loc="upper right")
 fig.tight_layout()
 atomic_save(out / "curve.png", lambda p: fig.savefig(p, dpi=dpi, format="png"));""",
         ),
+        ("code", "print(readings.gate(task, metrics))"),
     ],
     "07_frontier.ipynb": [
         (
@@ -384,6 +395,7 @@ Artefacts (`data/<task>/frontier/`): `points.csv`, `runs.csv`, `episodes.csv`, `
 import matplotlib.pyplot as plt
 import pandas as pd
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.frontier import frontier_task
 from ssmdp.io import atomic_save
@@ -428,6 +440,7 @@ ax.legend(fontsize=7)
 fig.tight_layout()
 atomic_save(out / "frontier.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
         ),
+        ("code", "print(readings.frontier(task, points))"),
     ],
     "06_evaluate.ipynb": [
         (
@@ -462,6 +475,7 @@ import pandas as pd
 import seaborn as sns
 from IPython.display import display
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.evaluate import evaluate_task
 from ssmdp.io import atomic_save
@@ -485,6 +499,7 @@ ax.tick_params(axis="x", labelrotation=20, labelsize=7)
 fig.tight_layout()
 atomic_save(out / "returns.png", lambda p: fig.savefig(p, dpi=dpi, format="png"))""",
         ),
+        ("code", "print(readings.evaluate(task, summary))"),
     ],
     "09_rates.ipynb": [
         (
@@ -512,8 +527,8 @@ record), `episodes.csv`, `points.csv`, `comparisons.csv` (OFA − TFA, OFA − a
 `gates/<run>/`, `rates.png`.""",
         ),
         task_parameters(
-            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/ and sarsa/',
-            'out_dir = "data/Hopper-v5/rates"',
+            "data_dir = None  # default: data/<task>; reads victim/, adversary/ and sarsa/",
+            "out_dir = None  # default: data/<task>/rates",
             "dpi = 120",
         ),
         (
@@ -524,17 +539,20 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, rates_task
 
 params = load_params(params_path)
-out = Path(out_dir)
-points = rates_task(task, params, Path(data_dir), out)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "rates")
+points = rates_task(task, params, data, out)
 comparisons = pd.read_csv(out / COMPARISONS_FILE)
 shown = "method target_rate attack_rate return_mean ci_low ci_high iid_gain iid_verdict burst_gain"
 display(points[[*shown.split(), "burst_verdict", "mean_burst", "fall_rate"]].round(3))
-display(comparisons.drop(columns=["per_seed", "p_more_damage"]).round(1))""",
+versus = comparisons.drop(columns=["per_seed", "p_more_damage"]).set_index(["comparison", "target_rate"])
+display(versus.round(1))  # the index keeps ρ = 0.05 as it is""",
         ),
         (
             "code",
@@ -560,26 +578,9 @@ plt.show()""",
         ),
         (
             "code",
-            """def reading(points: pd.DataFrame, comparisons: pd.DataFrame) -> str:
-    lines = []
-    for rho, group in points.groupby("target_rate"):
-        parts = [f"{r.method} {r.return_mean:,.0f} at {r.attack_rate:.3f}" for r in group.itertuples()]
-        beats = [r.method for r in group.itertuples() if r.burst_verdict == "below"]
-        versus = ""
-        pick = comparisons["comparison"] == "optimal_frame - tentative_frame"
-        for r in comparisons[pick & (comparisons["target_rate"] == rho)].to_dict("records"):
-            versus = (
-                f" OFA − TFA {r['gain']:+,.0f}: bootstrap [{r['ci_low']:+,.0f}, {r['ci_high']:+,.0f}], "
-                f"t over seeds [{r['t_low']:+,.0f}, {r['t_high']:+,.0f}]; verdict: {r['verdict']} 0."
-            )
-        beaten = ", ".join(beats) if beats else "none"
-        said = "; ".join(parts)
-        lines.append(f"- **ρ = {rho:g}**: {said}. Beat burst-matched random timing: {beaten}.{versus}")
-    return "**Reading.** Returns on the evaluation episodes (lower = more damage):\\n\\n" + "\\n".join(lines)
-
-
-display(Markdown(reading(points, comparisons)))""",
+            "display(Markdown(readings.rates_per_target(points, comparisons)))",
         ),
+        ("code", "print(readings.rates(task, points, comparisons))"),
     ],
     "10_burst_diagnostic.ipynb": [
         (
@@ -598,8 +599,8 @@ Artefacts (`data/<task>/burst_diagnostic/`): `summary.csv` (one row per k and H)
 `auc.png`.""",
         ),
         task_parameters(
-            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/, sarsa/ and tentative/',
-            'out_dir = "data/Hopper-v5/burst_diagnostic"',
+            "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/ and tentative/",
+            "out_dir = None  # default: data/<task>/burst_diagnostic",
             "dpi = 120",
         ),
         (
@@ -610,13 +611,15 @@ import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
 
-from ssmdp.burst_diagnostic import burst_diagnostic_task
+from ssmdp import readings
+from ssmdp.burst_diagnostic import MIN_POSITIVES, burst_diagnostic_task
 from ssmdp.config import load_params
 from ssmdp.io import atomic_save
 
 params = load_params(params_path)
-out = Path(out_dir)
-summary = burst_diagnostic_task(task, params, Path(data_dir), out)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "burst_diagnostic")
+summary = burst_diagnostic_task(task, params, data, out)
 display(summary.round(3))""",
         ),
         (
@@ -641,6 +644,7 @@ plt.show()""",
 ]
 display(Markdown("**Reading.**\\n\\n" + "\\n".join(lines)))""",
         ),
+        ("code", "print(readings.burst_diagnostic(task, summary, MIN_POSITIVES))"),
     ],
     "11_sarsa_fits.ipynb": [
         (
@@ -662,8 +666,8 @@ Artefacts (`data/<task>/sarsa_fits/`): `fits/fit=<k>/` (as `sarsa/`: `q.pt`, `ma
 `timing.csv`, `metrics.json`), `thresholds.json`, `episodes.csv`, `diagnostic.csv`, `metrics.json`.""",
         ),
         task_parameters(
-            'data_dir = "data/Hopper-v5"  # reads victim/, adversary/, sarsa/, tentative/ and rates/',
-            'out_dir = "data/Hopper-v5/sarsa_fits"',
+            "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/, tentative/, rates/",
+            "out_dir = None  # default: data/<task>/sarsa_fits",
         ),
         (
             "code",
@@ -672,40 +676,24 @@ Artefacts (`data/<task>/sarsa_fits/`): `fits/fit=<k>/` (as `sarsa/`: `q.pt`, `ma
 import pandas as pd
 from IPython.display import Markdown, display
 
+from ssmdp import readings
 from ssmdp.config import load_params
 from ssmdp.layout import TaskDirs
-from ssmdp.rates import EPISODES_FILE
-from ssmdp.sarsa_fits import EPISODES_FILE as FIT_EPISODES_FILE
-from ssmdp.sarsa_fits import sarsa_fits_task
+from ssmdp.sarsa_fits import sarsa_fits_task, tfa_returns_by_fit
 
 params = load_params(params_path)
-out = Path(out_dir)
-diagnostic = sarsa_fits_task(task, params, Path(data_dir), out)
+data = Path(data_dir or f"data/{task}")
+out = Path(out_dir or data / "sarsa_fits")
+diagnostic = sarsa_fits_task(task, params, data, out)
 display(diagnostic.round(3))""",
         ),
         (
             "code",
-            """first = pd.read_csv(TaskDirs(Path(data_dir)).rates / EPISODES_FILE)
-tfa = pd.concat([first[first["method"] == "tentative_frame"], pd.read_csv(out / FIT_EPISODES_FILE)])
-columns = ["return", "attack_rate", "burst_return"]
-by_fit = tfa.groupby(["target_rate", "seed"])[columns].mean().unstack("seed")
+            """by_fit = tfa_returns_by_fit(TaskDirs(data), out)
 display(by_fit.round(3))
-
-
-def reading(by_fit: pd.DataFrame) -> str:
-    lines = []
-    for rho, row in by_fit.iterrows():
-        returns = row["return"]
-        fits = ", ".join(f"fit {k}: {v:,.0f}" for k, v in returns.items())
-        lines.append(
-            f"- ρ = {rho:g}: {fits} (spread {returns.max() - returns.min():,.0f}); "
-            f"burst-matched random timing {row['burst_return'].mean():,.0f}"
-        )
-    return "**Reading.** The TFA's return on the evaluation episodes, per Q′ fit:\\n\\n" + "\\n".join(lines)
-
-
-display(Markdown(reading(by_fit)))""",
+display(Markdown(readings.sarsa_fits_per_rate(by_fit)))""",
         ),
+        ("code", "print(readings.sarsa_fits(task, diagnostic, by_fit))"),
     ],
     "08_report.ipynb": [
         (
@@ -729,7 +717,9 @@ Artefacts: `results/table1.{md,csv}`, `results/timing_gain.{md,csv}`, `results/f
 
 from IPython.display import Markdown, display
 
+from ssmdp import readings
 from ssmdp.config import load_params
+from ssmdp.io import read_json
 from ssmdp.report import write_report
 
 params = load_params(params_path)
@@ -763,16 +753,7 @@ display(Markdown(rates_md))""",
 
 points = pd.read_csv(Path(results_dir) / "rates.csv")
 versus = pd.read_csv(Path(results_dir) / "rates_comparisons.csv")
-tfa = versus[versus["comparison"] == "optimal_frame - tentative_frame"]
-low = points[points["target_rate"] <= 0.2]
-beat = low.groupby("method")["burst_verdict"].apply(lambda v: f"{(v == 'below').sum()} of {len(v)}")
-reading = (
-    f"**Reading.** Over {len(tfa)} (task, target rate) pairs the OFA does more damage than the TFA at "
-    f"{(tfa['verdict'] == 'below').sum()}, less at {(tfa['verdict'] == 'above').sum()}, and the CIs "
-    f"include 0 at {(tfa['verdict'] == 'includes').sum()}. At targets ≤ 0.2, runs that beat "
-    "burst-matched random timing (CI below 0): " + ", ".join(f"{m} {n}" for m, n in beat.items()) + "."
-)
-display(Markdown(reading))""",
+display(Markdown(readings.rates_overall(points, versus)))""",
         ),
         (
             "md",
@@ -786,18 +767,11 @@ Artefact: `results/burst_diagnostic.md`.""",
         ),
         (
             "code",
-            """from ssmdp.io import atomic_save
-from ssmdp.layout import TaskDirs
-from ssmdp.report import burst_diagnostic_table
-from ssmdp.sarsa_fits import DIAGNOSTIC_FILE
+            """from ssmdp.diagnostic_report import write_burst_diagnostic_report
 
-dirs = {t: TaskDirs.of(t) for t in params.burst_diagnostic.tasks}
-diagnostic = {t: pd.read_csv(dirs[t].burst_diagnostic / "summary.csv") for t in dirs}
-by_fit = {t: pd.read_csv(TaskDirs.of(t).sarsa_fits / DIAGNOSTIC_FILE) for t in params.sarsa_fits.tasks}
-diagnostic_md = burst_diagnostic_table(diagnostic, by_fit)
-atomic_save(Path(results_dir) / "burst_diagnostic.md", lambda p: p.write_text(diagnostic_md))
-display(Markdown(diagnostic_md))""",
+display(Markdown(write_burst_diagnostic_report(params, Path("data"), Path(results_dir))))""",
         ),
+        ("code", 'print(readings.report(read_json(Path(results_dir) / "metrics.json"), versus))'),
     ],
 }
 
