@@ -50,11 +50,8 @@ def test_every_notebook_executed_without_error(pipeline):
 
 
 def _printed(output) -> str:
-    if output.output_type == "stream":
-        return output.text
-    if output.output_type == "error":
-        return "\n".join(output.traceback)
-    return "".join(v for k, v in output.get("data", {}).items() if k.startswith("text/") and k != "text/html")
+    """What a cell printed: its stdout and stderr (logs, warnings), not the tables it displays."""
+    return output.text if output.output_type == "stream" else ""
 
 
 @pytest.mark.slow
@@ -112,9 +109,15 @@ def test_up_to_date_then_a_tentative_change_reruns_only_downstream(pipeline):
         return {line.split("'")[1] for line in proc.stdout.splitlines() if line.startswith("Running stage")}
 
     # (`dvc repro --dry` cannot tell: it lists only stages whose deps have changed already.)
-    assert rerun(lambda p: p["report"].update(dpi=p["report"]["dpi"] + 1)) == {"report"}
+    # check_params reruns at every change of params.yaml and writes the same bytes: nothing follows.
+    assert rerun(lambda p: p["report"].update(dpi=p["report"]["dpi"] + 1)) == {"check_params", "report"}
+    beta = pipeline / "data" / TASK / "tentative" / "beta.json"
+    before = beta.read_bytes()
     ran = rerun(lambda p: p["tentative"].update(episodes=p["tentative"]["episodes"] + 1))
-    assert ran == {f"tentative@{TASK}", f"evaluate@{TASK}", f"burst_diagnostic@{TASK}", "report"}
+    # sarsa_fits reads β* (its burst diagnostic runs under fit 0's TFA): it reruns if β* moved.
+    moved = {f"sarsa_fits@{TASK}"} if beta.read_bytes() != before else set()
+    downstream = {f"tentative@{TASK}", f"evaluate@{TASK}", f"burst_diagnostic@{TASK}", "report"}
+    assert ran == {"check_params", *downstream, *moved}
 
 
 @pytest.mark.slow
