@@ -297,7 +297,7 @@ burst_diagnostic:
 # fit k seeded by seeds.train + k; each fit's TFA at every rates target with both controls, and its
 # t(x) on the burst diagnostic's states.
 sarsa_fits:
-  tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5]
+  tasks: [Hopper-v5, HalfCheetah-v5, Walker2d-v5, Ant-v5]
   fits: [1, 2]
 
 # The final evaluation: every method on the same seeds.evaluation episodes.
