@@ -58,7 +58,8 @@ def paper_victim_params(raw: dict, release: Path, tasks: list[str]) -> dict:
     raw["tasks"] = raw["frame_attack_tasks"] = list(tasks)
     # The stages that run for a subset of the tasks keep theirs among the imported ones (or, if none
     # is, run for all of them: a task list may not be empty).
-    for section in (raw["gate"]["frontier"], raw["rates"], raw["burst_diagnostic"]):
+    subsets = (raw["gate"]["frontier"], raw["rates"], raw["burst_diagnostic"], raw.get("sarsa_fits"))
+    for section in (s for s in subsets if s is not None):
         section["tasks"] = [t for t in section["tasks"] if t in tasks] or list(tasks)
     raw["source"] = {t: {"atla": str((release / RELEASE_FILES[t]).resolve())} for t in tasks}
     return raw

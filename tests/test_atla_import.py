@@ -137,6 +137,7 @@ def test_paper_victims_run_imports_the_three_tasks_that_fit_v5(tmp_path):
     assert params.gate.frontier.tasks == [
         t for t in parse_params(raw).gate.frontier.tasks if t in RELEASE_FILES
     ]
+    assert params.sarsa_fits.tasks == [t for t in parse_params(raw).sarsa_fits.tasks if t in RELEASE_FILES]
     # the rest: the repo's own paper-scale settings
     assert params.gate.model_dump(exclude={"frontier"}) == parse_params(raw).gate.model_dump(
         exclude={"frontier"}
