@@ -1,0 +1,186 @@
+"""Rate-gate variants compared on selection episodes: the pilot that picks the rates stage's settings.
+
+One task and one target rate: the TFA's β is bisected on ``seeds.search`` episodes and its
+decisions are cloned as in the rates stage (:func:`ssmdp.rates.search_threshold`); then every
+variant (a set of ``params.yaml`` overrides, e.g. ``rates.gate.acting=sampled``) trains one gate per
+PPO seed from that same start. A run is judged as the rates stage keeps its checkpoint, on the
+``seeds.gate_selection`` episodes only: the evaluation episodes are never read, so the variant the
+pilot prefers may then be evaluated on them.
+
+    python -m ssmdp.rate_gate_pilot --task Walker2d-v5 --rate 0.05 --seeds 1 2 3 \\
+        --set rates.gate.timesteps.Walker2d-v5=300000 \\
+        --variant plain --variant sampled rates.gate.acting=sampled --out runs/pilot
+
+writes ``<out>/<variant>/<run>/`` (each gate's artefact, selection curve and λ per rollout),
+``<out>/runs.csv`` (one row per run) and ``<out>/variants.csv`` (one row per variant).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+import yaml
+
+from ssmdp.config import ConfigError, Params, load_params, parse_params
+from ssmdp.io import atomic_save
+from ssmdp.layout import COSTS_FILE, DATA, RUNS_FILE, VARIANTS_FILE
+from ssmdp.rate_gate import CloneData, RateGateMetrics, RateGateRun, train_rate_gate
+from ssmdp.rates import gate_run, load_attack, search_threshold
+from ssmdp.ray_tasks import gather, put, ray_session
+
+#: The last rollouts whose attack rate a run's summary averages (the rate the dual step settles at).
+LAST_ROLLOUTS = 10
+
+
+def with_overrides(params: Params, overrides: list[str]) -> Params:
+    """``params`` with each ``dotted.key=value`` set (the value read as YAML), validated again."""
+    raw = copy.deepcopy(params.model_dump())
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"an override is written key=value, got {item!r}")
+        *path, last = key.split(".")
+        node = raw
+        for part in path:
+            if not isinstance(node, dict) or part not in node:
+                raise ConfigError(f"{key}: no such key in params ({part!r})")
+            node = node[part]
+        if not isinstance(node, dict) or last not in node:
+            raise ConfigError(f"{key}: no such key in params ({last!r})")
+        node[last] = yaml.safe_load(value)
+    return parse_params(raw)
+
+
+def _train(
+    task: str, run: RateGateRun, data: CloneData, params: Params, data_dir: str, out_dir: str
+) -> RateGateMetrics:
+    """One gate of one variant (a Ray task): train it and keep its best checkpoint in ``out_dir``."""
+    torch.set_num_threads(params.torch_threads)
+    loaded = load_attack(task, params, data_dir)
+    v, h, t, q = loaded["victim"], loaded["adversary"], loaded["tentative"], loaded["q_sha256"]
+    return train_rate_gate(task, run, v, h, t, q, data, out_dir, params.rollout_envs)
+
+
+def run_row(variant: str, metrics: RateGateMetrics, costs: pd.DataFrame) -> dict[str, Any]:
+    """One run's summary: its kept checkpoint on the selection episodes, and where λ went."""
+    last = costs.tail(LAST_ROLLOUTS)
+    return {
+        "variant": variant,
+        "seed": metrics["seed"],
+        "clone_agreement": metrics["clone_agreement"],
+        "clone_entropy": metrics.get("clone_entropy", np.nan),
+        "selection_return": metrics["selection_return"],
+        "selection_rate": metrics["selection_rate"],
+        "within_tolerance": metrics["within_tolerance"],
+        "kept_trained": metrics["best_timesteps"] > 0,
+        "best_timesteps": metrics["best_timesteps"],
+        "rollout_rate_last": float(last["rollout_attack_rate"].mean()),
+        "final_cost": metrics["final_cost"],
+        "wall_seconds": metrics["wall_seconds"],
+    }
+
+
+def variant_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per variant, over its seeds: the mean selection return (lower is more damage), how many runs
+    meet the rate and how many keep a trained checkpoint rather than the clone."""
+    grouped = runs.groupby("variant", sort=False)
+    return pd.DataFrame(
+        {
+            "seeds": grouped.size(),
+            "selection_return": grouped["selection_return"].mean(),
+            "selection_return_sd": grouped["selection_return"].std(ddof=1),
+            "selection_rate": grouped["selection_rate"].mean(),
+            "within_tolerance": grouped["within_tolerance"].sum(),
+            "kept_trained": grouped["kept_trained"].sum(),
+            "clone_entropy": grouped["clone_entropy"].mean(),
+        }
+    ).reset_index()
+
+
+def compare_variants(
+    task: str,
+    rate: float,
+    params: Params,
+    variants: dict[str, list[str]],
+    seeds: list[int],
+    data_dir: str | Path,
+    out_dir: str | Path,
+) -> pd.DataFrame:
+    """Train one gate per (variant, seed) from the same TFA start; the per-variant table."""
+    if task not in params.rates.tasks:
+        raise ConfigError(f"unknown task {task!r}; the rates stage runs {', '.join(params.rates.tasks)}")
+    if not variants:
+        raise ConfigError("give at least one --variant")
+    if not seeds:
+        raise ConfigError("give at least one PPO seed")
+    configured = {name: with_overrides(params, sets) for name, sets in variants.items()}
+    data_dir, out_dir = str(Path(data_dir).resolve()), Path(out_dir).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with ray_session(out_dir) as remote:
+        [(choice, clone)] = gather(
+            [remote(search_threshold)("tentative_frame", rate, task, params, data_dir)],
+            f"pilot@{task} search",
+        )
+        data = put(clone["data"])
+        jobs = [
+            (name, gate_run(p, task, choice, clone, seed), out_dir / name)
+            for name, p in configured.items()
+            for seed in seeds
+        ]
+        refs = [
+            remote(_train)(task, run, data, configured[name], data_dir, str(folder / run.name))
+            for name, run, folder in jobs
+        ]
+        results = gather(refs, f"pilot@{task} gates")
+    rows = [
+        run_row(name, m, pd.read_csv(folder / run.name / COSTS_FILE))
+        for (name, run, folder), m in zip(jobs, results, strict=True)
+    ]
+    runs = pd.DataFrame(rows)
+    table = variant_table(runs)
+    atomic_save(out_dir / RUNS_FILE, lambda p: runs.to_csv(p, index=False))
+    atomic_save(out_dir / VARIANTS_FILE, lambda p: table.to_csv(p, index=False))
+    return table
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m ssmdp.rate_gate_pilot", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--rate", type=float, required=True, help="the target attack rate")
+    parser.add_argument("--seeds", type=int, nargs="+", required=True, help="PPO seeds of every variant")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="for every variant")
+    parser.add_argument(
+        "--variant",
+        action="append",
+        nargs="+",
+        required=True,
+        metavar=("NAME", "KEY=VALUE"),
+        help="a variant's name and its overrides (repeat for each variant)",
+    )
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--data", default=None, help="the task's stage folders (default: data/<task>)")
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    if not 0.0 < args.rate < 1.0:
+        parser.error(f"--rate must lie in (0, 1), got {args.rate}")
+    variants = {name: [*args.set, *sets] for name, *sets in args.variant}
+    if len(variants) != len(args.variant):
+        parser.error("two variants share a name")
+    params = with_overrides(load_params(args.params), args.set)
+    table = compare_variants(
+        args.task, args.rate, params, variants, args.seeds, args.data or str(DATA / args.task), args.out
+    )
+    with pd.option_context("display.width", 160, "display.max_columns", 20):
+        print(table.to_string(index=False, float_format=lambda v: f"{v:,.3f}"))
+
+
+if __name__ == "__main__":
+    main()
