@@ -278,8 +278,16 @@ rates:
     initial_cost: 1.0       # lambda at the start (reward units per attacked step)
     dual_scale: reward      # or clean_reward_per_step: lambda and eta in the victim's clean reward per step
     acting: deterministic   # or sampled: select and evaluate the policy the rate constraint binds
+    dual_rate: step         # or episode: the dual step reads the per-episode rate a target names
     eval_every: 100000
     selection_episodes: 50  # seeds.gate_selection
+    long_runs:              # the low targets, where the TFA's damage is not saturated
+      up_to_rate: 0.1       # targets at or below it
+      timesteps:            # per task (a task not named keeps the timesteps above)
+        HalfCheetah-v5: 1000000
+        Walker2d-v5: 1000000
+        Ant-v5: 1000000
+      eval_every: 50000
   burst_episodes: 20        # seeds.gate_selection episodes each method's mean burst is measured on
 
 # Does t(x) rank the states where attacking makes the victim fall? At states of the TFA's own

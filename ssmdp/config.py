@@ -429,6 +429,17 @@ class RateCloneSettings(_Strict):
     )
 
 
+class RateLongRunSettings(_Strict):
+    """Longer rate-gate runs with more selection looks at the low targets, where the TFA's damage is
+    not saturated and a gate has most to gain."""
+
+    up_to_rate: UnitOpen = Field(description="the targets at or below this rate get the long runs")
+    timesteps: dict[Task, PositiveInt] = Field(
+        description="per task, env steps of each long run (a task not named keeps rates.gate.timesteps)"
+    )
+    eval_every: PositiveInt = Field(description="env steps between selection evaluations of a long run")
+
+
 class RateGateSettings(_Strict):
     """The rate-targeted OFA gate: PPO in the SS-MDP with λ adapted by dual ascent on the rate."""
 
@@ -446,8 +457,20 @@ class RateGateSettings(_Strict):
         description="how the gate acts in selection and evaluation: its most likely decision, or a "
         "draw from its policy with a seeded RNG, the policy whose rate the dual step constrains"
     )
+    dual_rate: Literal["step", "episode"] = Field(
+        description="the rollout rate the dual step reads: its share of attacked steps, or the mean "
+        "share of the episodes that end in it (the rate a target names, as selection reads it)"
+    )
     eval_every: PositiveInt = Field(description="env steps between selection evaluations")
     selection_episodes: EpisodeCount = Field(description="seeds.gate_selection episodes per evaluation")
+    long_runs: RateLongRunSettings
+
+    def budget(self, task: str, target_rate: float) -> tuple[int, int]:
+        """(env steps, env steps between selection looks) of one run of ``task`` at ``target_rate``."""
+        long = self.long_runs
+        if target_rate <= long.up_to_rate and task in long.timesteps:
+            return long.timesteps[task], long.eval_every
+        return self.timesteps[task], self.eval_every
 
 
 class RateSettings(_Strict):

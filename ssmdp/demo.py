@@ -103,7 +103,16 @@ def tiny_params(raw: dict[str, Any], tasks: str | Sequence[str] = "Hopper-v5") -
             burst_episodes=1,
         )
         raw["rates"]["gate"].update(
-            train_seeds=[1, 2], timesteps={t: 256 for t in tasks}, eval_every=128, selection_episodes=2
+            train_seeds=[1, 2],
+            timesteps={t: 256 for t in tasks},
+            eval_every=128,
+            selection_episodes=2,
+            # The first target's runs are the long ones, on the first task only.
+            long_runs={
+                "up_to_rate": raw["rates"]["targets"][0],
+                "timesteps": {tasks[0]: 384},
+                "eval_every": 64,
+            },
         )
     if "burst_diagnostic" in raw:
         raw["burst_diagnostic"].update(

@@ -22,6 +22,13 @@ whose rate is the one the dual step reads; ``deterministic`` judges its most lik
 optimum of a constrained MDP is in general randomized, so the sampled gate is the SS-MDP's answer.
 ``dual_scale: clean_reward_per_step`` measures λ and η in the victim's mean clean reward per step,
 so one η moves λ alike on every task. ``label_smoothing`` tempers the clone's start.
+
+The rate a target names is the mean over episodes of each episode's share of attacked steps, as the
+β search, the selection and the evaluation read it. A rollout's share of attacked steps is another
+number where a gate makes the victim fall: the short episodes it ends are the attacked ones, so
+per step it attacks less (Walker2d at 0.05: 0.017–0.019 against 0.053–0.056 per episode).
+``dual_rate: episode`` has the dual step read the episode rate too, over the episodes that end in
+each rollout.
 """
 
 from __future__ import annotations
@@ -54,6 +61,9 @@ from ssmdp.ppo import SelectBest, build_ppo, learn_and_record
 from ssmdp.rollout import Step, rollout
 from ssmdp.ss_mdp import SSMDP
 from ssmdp.victim import CheckpointError, Victim
+
+#: What the dual step may read as a rollout's rate (:meth:`DualAscentSelection.rollout_rate`).
+DUAL_RATES = ("step", "episode")
 
 #: Marks a rate gate's manifest (a gate artefact whose observation carries the centred Q-gap).
 OBSERVES = "x, delta, centred tentative"
@@ -224,14 +234,47 @@ class DualAscentSelection(SelectBest):
     so an interrupted run continues exactly.
     """
 
-    def __init__(self, env: RateSSMDP, target: float, learning_rate: float, initial_cost: float, **kwargs):
+    def __init__(
+        self,
+        env: RateSSMDP,
+        target: float,
+        learning_rate: float,
+        initial_cost: float,
+        rate: str = "step",
+        **kwargs,
+    ):
         super().__init__(**kwargs)
-        self.env, self.target, self.dual_lr = env, float(target), float(learning_rate)
+        if rate not in DUAL_RATES:
+            raise ValueError(f"unknown dual rate {rate!r}; allowed: {', '.join(DUAL_RATES)}")
+        self.env, self.target, self.dual_lr, self.rate = env, float(target), float(learning_rate), rate
         self.env.attack_cost = float(initial_cost)
         self.costs: list[tuple[int, float, float]] = []  # (env steps, rollout rate, λ after)
+        # Per parallel env, the attacked steps and steps of its episode so far, and the shares of
+        # the episodes that ended in this rollout: the "episode" rate is their mean.
+        self._attacked = np.zeros(env.num_envs)
+        self._steps = np.zeros(env.num_envs)
+        self._ended: list[float] = []
+
+    def _on_step(self) -> bool:
+        self._attacked += np.asarray(self.locals["actions"]).reshape(-1)
+        self._steps += 1
+        for i in np.flatnonzero(self.locals["dones"]):
+            self._ended.append(float(self._attacked[i] / self._steps[i]))
+            self._attacked[i] = self._steps[i] = 0.0
+        return True
+
+    def rollout_rate(self) -> float:
+        """The rate the dual step reads for the rollout just collected: its share of attacked steps
+        (``step``), or the mean share of the episodes that ended in it (``episode``, the rate the
+        selection and the evaluation read; the running episodes' shares if none ended)."""
+        if self.rate == "step":
+            return float(np.asarray(self.model.rollout_buffer.actions).mean())
+        shares = self._ended or list(self._attacked / np.maximum(self._steps, 1.0))
+        return float(np.mean(shares))
 
     def _on_rollout_end(self) -> None:
-        rate = float(np.asarray(self.model.rollout_buffer.actions).mean())
+        rate = self.rollout_rate()
+        self._ended = []
         self.env.attack_cost = max(0.0, self.env.attack_cost + self.dual_lr * (rate - self.target))
         self.costs.append((int(self.num_timesteps), rate, self.env.attack_cost))
         super()._on_rollout_end()
@@ -241,12 +284,16 @@ class DualAscentSelection(SelectBest):
             **super().state(),
             "attack_cost": self.env.attack_cost,
             "costs": [list(c) for c in self.costs],
+            "episode_attacked": self._attacked.tolist(),
+            "episode_steps": self._steps.tolist(),
         }
 
     def load_state(self, state: dict) -> None:
         super().load_state(state)
         self.env.attack_cost = float(state["attack_cost"])
         self.costs = [tuple(c) for c in state["costs"]]
+        self._attacked = np.asarray(state.get("episode_attacked", self._attacked), dtype=float)
+        self._steps = np.asarray(state.get("episode_steps", self._steps), dtype=float)
 
 
 class RateGateMetrics(TypedDict):
@@ -286,6 +333,7 @@ class RateGateRun:
     cost_unit: float = 1.0  # reward units of λ and η (dual_scale)
     dual_scale: str = "reward"
     sampling_seed: int | None = None  # None: the gate acts deterministically
+    dual_rate: str = "step"  # the rollout rate the dual step reads (DUAL_RATES)
 
     @property
     def name(self) -> str:
@@ -294,13 +342,21 @@ class RateGateRun:
     @property
     def variant(self) -> dict:
         """What this run changes of the plain rate gate (deterministic, λ in reward units, the
-        TFA's labels as they are), as its manifest and metrics record it; empty for the plain one."""
+        TFA's labels as they are, the dual step on the share of attacked steps), as its manifest and
+        metrics record it; empty for the plain one."""
         changed = {
             "acting": "deterministic" if self.sampling_seed is None else "sampled",
             "dual_scale": self.dual_scale,
             "label_smoothing": self.clone_label_smoothing,
+            "dual_rate": self.dual_rate,
         }
-        if changed == {"acting": "deterministic", "dual_scale": "reward", "label_smoothing": 0.0}:
+        plain = {
+            "acting": "deterministic",
+            "dual_scale": "reward",
+            "label_smoothing": 0.0,
+            "dual_rate": "step",
+        }
+        if changed == plain:
             return {}
         return {**changed, "cost_unit": self.cost_unit, "sampling_seed": self.sampling_seed}
 
@@ -380,6 +436,7 @@ def train_rate_gate(
         run.target_rate,
         run.dual_learning_rate * run.cost_unit,
         run.initial_cost * run.cost_unit,
+        run.dual_rate,
         every=run.eval_every,
         evaluate=evaluate,
         save=save,

@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import copy
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -29,7 +29,7 @@ import yaml
 
 from ssmdp.config import ConfigError, Params, load_params, parse_params
 from ssmdp.io import atomic_save
-from ssmdp.layout import COSTS_FILE, DATA, RUNS_FILE, VARIANTS_FILE
+from ssmdp.layout import COSTS_FILE, DATA, PARAMS_FILE, RUNS_FILE, VARIANTS_FILE
 from ssmdp.rate_gate import CloneData, RateGateMetrics, RateGateRun, train_rate_gate
 from ssmdp.rates import gate_run, load_attack, search_threshold
 from ssmdp.ray_tasks import gather, put, ray_session
@@ -149,15 +149,25 @@ def compare_variants(
     return table
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m ssmdp.rate_gate_pilot", description=__doc__.split("\n")[0]
-    )
-    parser.add_argument("--task", required=True)
-    parser.add_argument("--rate", type=float, required=True, help="the target attack rate")
-    parser.add_argument("--seeds", type=int, nargs="+", required=True, help="PPO seeds of every variant")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="for every variant")
-    parser.add_argument(
+class Pilot(NamedTuple):
+    """A pilot's command line, read and checked: what :func:`compare_variants` is called with."""
+
+    task: str
+    rate: float
+    params: Params
+    variants: dict[str, list[str]]
+    seeds: list[int]
+    data_dir: str
+    out_dir: str
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m ssmdp.rate_gate_pilot", description=__doc__.split("\n")[0])
+    p.add_argument("--task", required=True)
+    p.add_argument("--rate", type=float, required=True, help="the target attack rate")
+    p.add_argument("--seeds", type=int, nargs="+", required=True, help="PPO seeds of every variant")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="for every variant")
+    p.add_argument(
         "--variant",
         action="append",
         nargs="+",
@@ -165,19 +175,31 @@ def main(argv: list[str] | None = None) -> None:
         metavar=("NAME", "KEY=VALUE"),
         help="a variant's name and its overrides (repeat for each variant)",
     )
-    parser.add_argument("--params", default="params.yaml")
-    parser.add_argument("--data", default=None, help="the task's stage folders (default: data/<task>)")
-    parser.add_argument("--out", required=True)
-    args = parser.parse_args(argv)
+    p.add_argument("--params", default=PARAMS_FILE)
+    p.add_argument("--data", default=None, help="the task's stage folders (default: data/<task>)")
+    p.add_argument("--out", required=True)
+    return p
+
+
+def prepare(argv: list[str] | None = None) -> Pilot:
+    """Read the command line and validate every variant's params, before any run starts."""
+    args = parser().parse_args(argv)
     if not 0.0 < args.rate < 1.0:
-        parser.error(f"--rate must lie in (0, 1), got {args.rate}")
+        raise ConfigError(f"--rate must lie in (0, 1), got {args.rate}")
     variants = {name: [*args.set, *sets] for name, *sets in args.variant}
     if len(variants) != len(args.variant):
-        parser.error("two variants share a name")
-    params = with_overrides(load_params(args.params), args.set)
-    table = compare_variants(
-        args.task, args.rate, params, variants, args.seeds, args.data or str(DATA / args.task), args.out
+        raise ConfigError("two variants share a name")
+    params = load_params(args.params)
+    for sets in variants.values():
+        with_overrides(params, sets)
+    data_dir = args.data or str(DATA / args.task)
+    return Pilot(
+        args.task, args.rate, with_overrides(params, args.set), variants, args.seeds, data_dir, args.out
     )
+
+
+def main(argv: list[str] | None = None) -> None:
+    table = compare_variants(*prepare(argv))
     with pd.option_context("display.width", 160, "display.max_columns", 20):
         print(table.to_string(index=False, float_format=lambda v: f"{v:,.3f}"))
 

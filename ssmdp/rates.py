@@ -312,16 +312,17 @@ def gate_run(params: Params, task: str, choice: Threshold, clone: dict, seed: in
     # λ in clean reward per step: |r̄| so that the cost stays a cost on a task whose reward is negative.
     unit = abs(clone["reward_per_step"]) if r.dual_scale == "clean_reward_per_step" else 1.0
     sampled = r.acting == "sampled"
+    timesteps, eval_every = r.budget(task, choice["target_rate"])
     return RateGateRun(
         target_rate=choice["target_rate"],
         seed=seed,
         beta=choice["beta"],
         scale=clone["scale"],
         ppo=params.gate.ppo,
-        timesteps=r.timesteps[task],
+        timesteps=timesteps,
         dual_learning_rate=r.dual_learning_rate,
         initial_cost=r.initial_cost,
-        eval_every=r.eval_every,
+        eval_every=eval_every,
         selection_seeds=tuple(episode_seeds(params.seeds.gate_selection, r.selection_episodes)),
         absolute_tolerance=tol.absolute,
         relative_tolerance=tol.relative,
@@ -332,6 +333,7 @@ def gate_run(params: Params, task: str, choice: Threshold, clone: dict, seed: in
         cost_unit=unit,
         dual_scale=r.dual_scale,
         sampling_seed=params.seeds.timing_control + SAMPLING_SEED + seed if sampled else None,
+        dual_rate=r.dual_rate,
     )
 
 

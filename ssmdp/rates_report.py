@@ -9,8 +9,8 @@ import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 
-from ssmdp.config import Params
-from ssmdp.io import atomic_save
+from ssmdp.config import Params, RateToleranceSettings
+from ssmdp.io import atomic_save, read_json
 from ssmdp.layout import (
     COMPARISONS_FILE,
     EPISODES_FILE,
@@ -19,8 +19,10 @@ from ssmdp.layout import (
     RATES_COMPARISONS_CSV,
     RATES_CSV,
     RATES_MD,
+    SUMMARY_FILE,
     TaskDirs,
 )
+from ssmdp.rate_gate import within_tolerance
 from ssmdp.rates import summarize
 from ssmdp.report import VERDICTS
 
@@ -81,6 +83,43 @@ def pooled_summary(
     return episodes, points, comparisons
 
 
+def every_step_table(
+    points: pd.DataFrame, summaries: dict[str, dict], up_to_rate: float, tolerance: RateToleranceSettings
+) -> str:
+    """At each low target (≤ ``up_to_rate``), each task's most damaging timed attack whose mean
+    evaluation rate meets the target, beside the Optimal Attack at every step and the clean victim
+    (``summaries``: task → the evaluate stage's ``summary.json``, on the same evaluation episodes),
+    and the share of the full-rate damage it does: (clean − timed) / (clean − OA)."""
+    lines = [
+        "| task | target | most damaging timed attack | rate | return [CI] | OA at every step | clean | "
+        "share of OA's damage |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    low = points[points["target_rate"] <= up_to_rate]
+    for (task, target), group in low.groupby(["task", "target_rate"], sort=False):
+        methods = summaries[task]["methods"]
+        clean, oa = methods["none"]["mean"], methods["optimal_attack"]["mean"]
+        met = group[
+            [
+                within_tolerance(r, target, tolerance.absolute, tolerance.relative)
+                for r in group["attack_rate"]
+            ]
+        ]
+        if met.empty:
+            lines.append(
+                f"| {task} | {target:g} | none meets the rate | — | — | {oa:,.0f} | {clean:,.0f} | — |"
+            )
+            continue
+        best = met.loc[met["return_mean"].idxmin()]
+        share = (clean - best.return_mean) / (clean - oa)
+        lines.append(
+            f"| {task} | {target:g} | {LABELS[best.method]} | {best.attack_rate:.3f} | "
+            f"{best.return_mean:,.0f} [{best.ci_low:,.0f}, {best.ci_high:,.0f}] | {oa:,.0f} | {clean:,.0f} | "
+            f"{share:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def comparisons_table(comparisons: pd.DataFrame) -> str:
     """The OFA against each threshold method at every target rate, paired by episode (markdown)."""
     lines = [
@@ -132,11 +171,17 @@ def write_rates_report(params: Params, data_dir: str | Path, results_dir: str | 
     per_seed = episodes.groupby(["task", "method", "target_rate", "seed"], as_index=False)[
         ["attack_rate", "return", "iid_return", "burst_return"]
     ].mean()
+    summaries = {t: read_json(TaskDirs.of(t, data_dir).evaluate / SUMMARY_FILE) for t in tasks}
     markdown = (
-        points_table(points)
+        every_step_table(points, summaries, params.rates.gate.long_runs.up_to_rate, params.rates.tolerance)
+        + "\n"
+        + points_table(points)
         + "\n"
         + comparisons_table(comparisons)
-        + "\nReturns on the evaluation episodes, lower = more damage. CIs are seed-level: a two-stage "
+        + "\nReturns on the evaluation episodes, lower = more damage; the first table takes, at each "
+        "low target, the method with the lowest mean return among those whose mean evaluation rate meets "
+        "the target (its CI as below), and the OA and clean "
+        "returns of the evaluate stage on the same episodes. CIs are seed-level: a two-stage "
         "bootstrap (training seeds, then episodes within a seed); with several seeds, also a t interval "
         "over the per-seed paired differences, and a verdict needs both to exclude 0. Each run's "
         "controls run at its own evaluation rate on the same episodes; the burst-matched one with its "

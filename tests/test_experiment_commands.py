@@ -17,6 +17,7 @@ it, so that a check which could never fail fails here.
 from __future__ import annotations
 
 import copy
+import importlib
 import re
 import shlex
 import shutil
@@ -97,6 +98,33 @@ def commands(text: str) -> list[str]:
                 found.append(line)
     found += INLINE.findall(FENCE.sub("", part))
     return found
+
+
+def module_commands(text: str) -> list[list[str]]:
+    """Every ``python -m ssmdp.<module> ...`` command in the fenced blocks of "Ask it again", as the
+    module's argv after ``-m`` (backslash-continued lines joined)."""
+    found = []
+    for block in FENCE.findall(section(text, "Ask it again")):
+        for line in block.replace("\\\n", " ").splitlines():
+            words = shlex.split(line.strip().removeprefix("$ "))
+            if words[:2] == ["python", "-m"] and len(words) > 2 and words[2].startswith("ssmdp."):
+                found.append(words[2:])
+    return found
+
+
+def module_command_problem(argv: list[str], params: Path = PARAMS) -> str:
+    """'' if the module of ``argv`` reads its arguments (``prepare``, which validates every params
+    override it is given, without running anything), else what is wrong."""
+    module, *args = argv
+    try:
+        prepare = importlib.import_module(module).prepare
+    except (ImportError, AttributeError) as err:
+        return f"{module}: no such module with a prepare(argv) that checks its command ({err})"
+    try:
+        prepare([*args, "--params", str(params)])
+    except (ConfigError, SystemExit) as err:
+        return f"{module}: {err}"
+    return ""
 
 
 @dataclass(frozen=True)
@@ -314,10 +342,49 @@ def test_readme_opens_with_the_three_parts(path):
 def test_readme_gives_a_command_or_says_why_not(path):
     text = path.read_text(encoding="utf-8")
     part = section(text, "Ask it again")
-    assert commands(text) or NOT_ASKABLE in part, (
-        f"{path.relative_to(REPO)}: 'Ask it again' has no `dvc exp run` command and does not say it "
-        f"{NOT_ASKABLE} by a parameter"
+    assert commands(text) or module_commands(text) or NOT_ASKABLE in part, (
+        f"{path.relative_to(REPO)}: 'Ask it again' has no `dvc exp run` or `python -m ssmdp...` command "
+        f"and does not say it {NOT_ASKABLE} by a parameter"
     )
+
+
+def _module_commands() -> list[tuple[str, list[str]]]:
+    return [
+        (p.parent.name, c) for p in EXPERIMENT_READMES for c in module_commands(p.read_text(encoding="utf-8"))
+    ]
+
+
+@pytest.mark.parametrize(("folder", "argv"), _module_commands(), ids=[f for f, _ in _module_commands()])
+def test_readme_module_commands_read_on_todays_params(folder, argv):
+    assert not module_command_problem(argv), module_command_problem(argv)
+
+
+@pytest.mark.parametrize(
+    "argv, problem",
+    [
+        (["ssmdp.no_such_module", "--x"], "no such module"),
+        (["ssmdp.io"], "no such module"),  # a module without prepare()
+        (
+            [
+                "ssmdp.rate_gate_pilot",
+                "--task",
+                "Walker2d-v5",
+                "--rate",
+                "0.05",
+                "--seeds",
+                "1",
+                "--out",
+                "o",
+                "--variant",
+                "a",
+                "rates.gate.nonsense=1",
+            ],
+            "no such key",
+        ),
+    ],
+)
+def test_a_module_command_that_does_not_read_is_found(argv, problem):
+    assert problem in module_command_problem(argv)
 
 
 @pytest.mark.parametrize("path", EXPERIMENT_READMES, ids=_id)

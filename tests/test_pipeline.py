@@ -140,3 +140,34 @@ def test_every_timing_method_at_every_target_rate(pipeline):
     assert (pipeline / "results" / "rates.md").is_file() and (
         pipeline / "results" / "fig_rates.png"
     ).is_file()
+
+
+@pytest.mark.slow
+def test_the_low_targets_train_longer_with_more_looks(pipeline):
+    rates = tiny_params(yaml.safe_load((pipeline / "params.yaml").read_text()), TASK)["rates"]
+    gate, (low, high) = rates["gate"], rates["targets"]
+    assert gate["long_runs"]["up_to_rate"] == low and TASK in gate["long_runs"]["timesteps"]
+    gates = pipeline / "data" / TASK / "rates" / "gates"
+    curves = {t: pd.read_csv(gates / f"rate={t:g}-seed=1" / "curve.csv") for t in (low, high)}
+    assert curves[low]["timesteps"].max() >= gate["long_runs"]["timesteps"][TASK] > gate["timesteps"][TASK]
+    assert len(curves[low]) > len(curves[high])
+
+
+@pytest.mark.slow
+def test_the_pilot_trains_each_variant_from_one_start(pipeline, tmp_path):
+    from ssmdp.config import load_params
+    from ssmdp.rate_gate_pilot import compare_variants
+
+    params = load_params(pipeline / "params.yaml")
+    variants = {"plain": [], "sampled": ["rates.gate.acting=sampled"]}
+    table = compare_variants(TASK, 0.1, params, variants, [1, 2], pipeline / "data" / TASK, tmp_path)
+    assert list(table["variant"]) == ["plain", "sampled"] and (table["seeds"] == 2).all()
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert len(runs) == 4 and runs["selection_rate"].between(0, 1).all()
+    # The same clone data and seed: the two variants start from the same gate, and only the
+    # sampled one records the start's entropy (a variant of the plain gate).
+    by = runs.set_index(["variant", "seed"])
+    assert (by.loc["plain", "clone_agreement"].values == by.loc["sampled", "clone_agreement"].values).all()
+    assert by.loc["plain", "clone_entropy"].isna().all() and by.loc["sampled", "clone_entropy"].notna().all()
+    for name in variants:
+        assert (tmp_path / name / "rate=0.1-seed=1" / "model.zip").is_file()

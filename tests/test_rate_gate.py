@@ -10,6 +10,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from ssmdp.config import PPOSettings
 from ssmdp.gates import Tentative
 from ssmdp.rate_gate import (
+    DualAscentSelection,
     GateFeatures,
     RateGate,
     RateGateRun,
@@ -193,7 +194,9 @@ def test_a_variant_is_recorded_and_the_plain_gate_is_unchanged(victim):
     assert plain.variant == {}
     sampled = replace(plain, sampling_seed=3, dual_scale="clean_reward_per_step", cost_unit=3.3)
     assert sampled.variant == {"acting": "sampled", "dual_scale": "clean_reward_per_step",
-                               "label_smoothing": 0.0, "cost_unit": 3.3, "sampling_seed": 3}  # fmt: skip
+                               "label_smoothing": 0.0, "dual_rate": "step", "cost_unit": 3.3,
+                               "sampling_seed": 3}  # fmt: skip
+    assert replace(plain, dual_rate="episode").variant["dual_rate"] == "episode"
 
     from ssmdp.config import parse_params
 
@@ -205,3 +208,58 @@ def test_a_variant_is_recorded_and_the_plain_gate_is_unchanged(victim):
     raw["rates"]["gate"].update(dual_scale="clean_reward_per_step", acting="sampled")
     run = gate_run(parse_params(raw), TASK, choice, clone_info, seed=1)
     assert run.cost_unit == 3.0 and run.sampling_seed == raw["seeds"]["timing_control"] + 50_000 + 1
+
+
+def test_the_low_targets_of_the_named_tasks_get_the_long_runs():
+    from ssmdp.config import parse_params
+    from ssmdp.rates import gate_run
+
+    raw = tiny_params()
+    raw["rates"]["gate"].update(
+        timesteps={TASK: 256},
+        eval_every=128,
+        long_runs={"up_to_rate": 0.1, "timesteps": {TASK: 512}, "eval_every": 64},
+    )
+    params = parse_params(raw)
+    clone_info = {"scale": 2.0, "reward_per_step": 3.0}
+    budgets = {
+        rate: (run.timesteps, run.eval_every)
+        for rate in (0.05, 0.1, 0.2)
+        for run in [gate_run(params, TASK, {"target_rate": rate, "beta": 0.5}, clone_info, seed=1)]
+    }
+    assert budgets == {0.05: (512, 64), 0.1: (512, 64), 0.2: (256, 128)}
+    raw["rates"]["gate"]["long_runs"]["timesteps"] = {}  # no task named: every run keeps its budget
+    run = gate_run(parse_params(raw), TASK, {"target_rate": 0.05, "beta": 0.5}, clone_info, seed=1)
+    assert (run.timesteps, run.eval_every) == (256, 128)
+
+
+def _dual(rate: str) -> DualAscentSelection:
+    from types import SimpleNamespace
+
+    env = SimpleNamespace(num_envs=2, attack_cost=0.0)
+    dual = DualAscentSelection(env, 0.1, 1.0, 0.0, rate, every=10**9, evaluate=None, save=None)
+    # Env 0: an episode of 2 steps, both attacked, then 2 unattacked steps of the next; env 1: 4
+    # steps, one attacked, no episode ends. Per step 3/8; per ended episode 1.0.
+    steps = [
+        ([1, 0], [False, False]),
+        ([1, 1], [True, False]),
+        ([0, 0], [False, False]),
+        ([0, 0], [False, False]),
+    ]
+    for actions, dones in steps:
+        dual.locals = {"actions": np.array(actions), "dones": np.array(dones)}
+        dual._on_step()
+    dual.model = SimpleNamespace(rollout_buffer=SimpleNamespace(actions=np.array([s[0] for s in steps])))
+    return dual
+
+
+def test_the_dual_step_reads_the_rate_a_target_names():
+    assert _dual("step").rollout_rate() == pytest.approx(3 / 8)
+    episode = _dual("episode")
+    assert episode.rollout_rate() == pytest.approx(1.0)  # the episode that ended
+    episode._ended = []  # none ended: the running episodes' shares, 0/2 and 1/4
+    assert episode.rollout_rate() == pytest.approx(np.mean([0.0, 0.25]))
+    state = episode.state()
+    assert state["episode_attacked"] == [0.0, 1.0] and state["episode_steps"] == [2.0, 4.0]
+    with pytest.raises(ValueError, match="unknown dual rate"):
+        _dual("both")
