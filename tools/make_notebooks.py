@@ -21,6 +21,25 @@ def task_parameters(*lines: str) -> tuple[str, str]:
     return ("parameters", "\n".join(['task = "Hopper-v5"', 'params_path = "params.yaml"', *lines, RAN_AT]))
 
 
+#: What every stage notebook imports from ssmdp: the closing reading and the params loader.
+OPENING_IMPORTS = ("from ssmdp import readings", "from ssmdp.config import load_params")
+
+
+def opening(imports: str, setup: str) -> tuple[str, str]:
+    """The opening code cell of every stage notebook, one pattern for all: ``Path``, the stage's
+    ``imports`` (third-party, then ssmdp with :data:`OPENING_IMPORTS`, each group sorted as ruff
+    sorts it), the params, then the stage's ``setup`` lines."""
+    given = [line for line in imports.splitlines() if line.strip()]
+    ours = sorted({*OPENING_IMPORTS, *(line for line in given if line.startswith("from ssmdp"))})
+    theirs = [line for line in given if not line.startswith("from ssmdp")]
+    theirs = sorted(line for line in theirs if line.startswith("import ")) + sorted(
+        (line for line in theirs if line.startswith("from ")), key=str.lower
+    )
+    params = "\n".join(["params = load_params(params_path)", *setup.splitlines()])
+    blocks = ["from pathlib import Path", "\n".join(theirs), "\n".join(ours), params]
+    return ("code", "\n\n".join(block for block in blocks if block))
+
+
 NOTEBOOKS: dict[str, list[tuple[str, str]]] = {
     "01_victim.ipynb": [
         (
@@ -42,22 +61,14 @@ et al.'s released attack file is written in the same SB3 formats (`ssmdp.atla_im
 one point at 0 steps.""",
         ),
         task_parameters("out_dir = None  # default: data/<task>/victim", "dpi = 120"),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
-
-from ssmdp import readings
 from ssmdp.atla_import import import_victim
-from ssmdp.config import load_params
 from ssmdp.io import atomic_save
-from ssmdp.victim_training import train_victim
-
-params = load_params(params_path)
-out = Path(out_dir or f"data/{task}/victim")""",
+from ssmdp.victim_training import train_victim""",
+            """out = Path(out_dir or f"data/{task}/victim")""",
         ),
         (
             "code",
@@ -112,22 +123,14 @@ as the original; the victim stage must have imported the victim embedded in the 
             "out_dir = None  # default: data/<task>/adversary",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
-
-from ssmdp import readings
 from ssmdp.adversary_training import train_adversary
 from ssmdp.atla_import import import_adversary
-from ssmdp.config import load_params
-from ssmdp.io import atomic_save
-
-params = load_params(params_path)
-victim_dir = Path(victim_dir or f"data/{task}/victim")
+from ssmdp.io import atomic_save""",
+            """victim_dir = Path(victim_dir or f"data/{task}/victim")
 out = Path(out_dir or f"data/{task}/adversary")
 print("epsilon =", params.epsilon[task])""",
         ),
@@ -194,20 +197,12 @@ Artefacts (`data/<task>/sarsa/`): `q.pt` (state dict + sizes), `manifest.json`, 
             "out_dir = None  # default: data/<task>/sarsa",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
-
-from ssmdp import readings
-from ssmdp.config import load_params
 from ssmdp.io import atomic_save
-from ssmdp.sarsa_training import train_sarsa
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.sarsa_training import train_sarsa""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "sarsa")""",
         ),
         (
@@ -220,7 +215,10 @@ result.metrics""",
             """history = pd.DataFrame(result.history)
 m = result.metrics
 fig, (a, b, c) = plt.subplots(1, 3, figsize=(14, 3.8))
-history.plot(x="step", y=["td_loss", "robust_loss"], logy=True, ax=a, title="fit")
+for loss in ("td_loss", "robust_loss"):  # matplotlib, not DataFrame.plot: pandas 3 warns on logy
+    a.plot(history["step"], history[loss], label=loss)
+a.set(yscale="log", xlabel="step", title="fit")
+a.legend()
 b.scatter(result.timing.gap, result.timing.t, s=6, alpha=0.5)
 b.set(
     xlabel="simulated one-step gap G(x)",
@@ -266,20 +264,12 @@ Artefacts (`data/<task>/tentative/`): `sweep.csv`, `beta.json`, `sweep.png`.""",
             "out_dir = None  # default: data/<task>/tentative",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import seaborn as sns
-
-from ssmdp import readings
-from ssmdp.config import load_params
 from ssmdp.io import atomic_save
-from ssmdp.tentative import search_beta
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.tentative import search_beta""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "tentative")""",
         ),
         ("code", "table, choice = search_beta(task, params, data, out)\nchoice"),
@@ -328,20 +318,12 @@ victim and the adversary it gates, by content hash), `metrics.json`, `curve.csv`
             "out_dir = None  # default: data/<task>/gate",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
-
-from ssmdp import readings
-from ssmdp.config import load_params
 from ssmdp.gate_training import train_gate
-from ssmdp.io import atomic_save
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.io import atomic_save""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "gate")""",
         ),
         ("code", 'metrics = train_gate(task, params, data / "victim", data / "adversary", out)\nmetrics'),
@@ -388,20 +370,12 @@ Artefacts (`data/<task>/frontier/`): `points.csv`, `runs.csv`, `episodes.csv`, `
             "out_dir = None  # default: data/<task>/frontier",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
-
-from ssmdp import readings
-from ssmdp.config import load_params
 from ssmdp.frontier import frontier_task
-from ssmdp.io import atomic_save
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.io import atomic_save""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "frontier")""",
         ),
         ("code", "points = frontier_task(task, params, data, out)\npoints"),
@@ -466,22 +440,14 @@ Artefacts (`data/<task>/evaluate/`): `episodes.csv` (one row per method and epis
             "out_dir = None  # default: data/<task>/evaluate",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
 import seaborn as sns
 from IPython.display import display
-
-from ssmdp import readings
-from ssmdp.config import load_params
 from ssmdp.evaluate import evaluate_task
-from ssmdp.io import atomic_save
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.io import atomic_save""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "evaluate")""",
         ),
         (
@@ -531,21 +497,13 @@ record), `episodes.csv`, `points.csv`, `comparisons.csv` (OFA − TFA, OFA − a
             "out_dir = None  # default: data/<task>/rates",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
-
-from ssmdp import readings
-from ssmdp.config import load_params
 from ssmdp.io import atomic_save
-from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, rates_task
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.rates import COMPARISONS_FILE, EPISODES_FILE, rates_task""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "rates")
 points = rates_task(task, params, data, out)
 comparisons = pd.read_csv(out / COMPARISONS_FILE)
@@ -603,21 +561,13 @@ Artefacts (`data/<task>/burst_diagnostic/`): `summary.csv` (one row per k and H)
             "out_dir = None  # default: data/<task>/burst_diagnostic",
             "dpi = 120",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import matplotlib.pyplot as plt
+        opening(
+            """import matplotlib.pyplot as plt
 import pandas as pd
 from IPython.display import Markdown, display
-
-from ssmdp import readings
 from ssmdp.burst_diagnostic import MIN_POSITIVES, burst_diagnostic_task
-from ssmdp.config import load_params
-from ssmdp.io import atomic_save
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.io import atomic_save""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "burst_diagnostic")
 summary = burst_diagnostic_task(task, params, data, out)
 display(summary.round(3))""",
@@ -669,20 +619,11 @@ Artefacts (`data/<task>/sarsa_fits/`): `fits/fit=<k>/` (as `sarsa/`: `q.pt`, `ma
             "data_dir = None  # default: data/<task>; reads victim/, adversary/, sarsa/, tentative/, rates/",
             "out_dir = None  # default: data/<task>/sarsa_fits",
         ),
-        (
-            "code",
-            """from pathlib import Path
-
-import pandas as pd
-from IPython.display import Markdown, display
-
-from ssmdp import readings
-from ssmdp.config import load_params
+        opening(
+            """from IPython.display import Markdown, display
 from ssmdp.layout import TaskDirs
-from ssmdp.sarsa_fits import sarsa_fits_task, tfa_returns_by_fit
-
-params = load_params(params_path)
-data = Path(data_dir or f"data/{task}")
+from ssmdp.sarsa_fits import sarsa_fits_task, tfa_returns_by_fit""",
+            """data = Path(data_dir or f"data/{task}")
 out = Path(out_dir or data / "sarsa_fits")
 diagnostic = sarsa_fits_task(task, params, data, out)
 display(diagnostic.round(3))""",
@@ -711,19 +652,11 @@ Artefacts: `results/table1.{md,csv}`, `results/timing_gain.{md,csv}`, `results/f
 `results/fig2.png`, `results/metrics.json`.""",
         ),
         ("parameters", f'params_path = "params.yaml"\nresults_dir = "results"\n{RAN_AT}'),
-        (
-            "code",
-            """from pathlib import Path
-
-from IPython.display import Markdown, display
-
-from ssmdp import readings
-from ssmdp.config import load_params
+        opening(
+            """from IPython.display import Markdown, display
 from ssmdp.io import read_json
-from ssmdp.report import write_report
-
-params = load_params(params_path)
-table_md, gains_md, fig = write_report(
+from ssmdp.report import write_report""",
+            """table_md, gains_md, fig = write_report(
     params, Path("data"), Path(results_dir), Path("references/paper_table1.csv")
 )
 # The figure is shown below this cell's tables (the inline backend displays it once).
