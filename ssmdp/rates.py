@@ -20,7 +20,7 @@ existing cluster when ``RAY_ADDRESS`` is set — so where they ran changes nothi
 from __future__ import annotations
 
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 from typing import TypedDict
@@ -238,14 +238,16 @@ def evaluate_with_controls(
     loaded: Loaded,
     task: str,
     params: Params,
+    episodes: Sequence[int] | None = None,
 ) -> MethodRun:
-    """``gate``'s mean burst on the burst episodes, then its evaluation and its two controls'."""
+    """``gate``'s mean burst on the burst episodes, then its evaluation and its two controls' on
+    ``episodes`` (the ``seeds.evaluation`` ones if None)."""
     victim, adversary, n = loaded["victim"], loaded["adversary"], params.rollout_envs
     recorder = BurstRecorder()
     burst_seeds = episode_seeds(params.seeds.gate_selection, params.rates.burst_episodes)
     rollout(victim, task, burst_seeds, adversary=adversary, gate=gate, n_envs=n, on_step=recorder)
     burst = recorder.mean_burst()
-    seeds = episode_seeds(params.seeds.evaluation, params.evaluate.episodes)
+    seeds = list(episodes) if episodes is not None else evaluation_episodes(params)
     res = rollout(victim, task, seeds, adversary=adversary, gate=gate, n_envs=n)
     rate = float(res.attack_rates.mean())
     iid = rollout(victim, task, seeds, adversary=adversary, gate=RandomGate(rate, control_seed), n_envs=n)
@@ -294,15 +296,23 @@ def evaluate_threshold(
     data_dir: str,
     sarsa_dir: str | None = None,
     seed: int = 0,
+    episodes: Sequence[int] | None = None,
 ) -> MethodRun:
     """A threshold method at its β (the TFA's Q′ from ``sarsa_dir`` if given), evaluated with its
-    controls; ``seed`` names the run (the Q′ fit, for the TFA)."""
+    controls on ``episodes`` (the evaluation ones if None); ``seed`` names the run (the Q′ fit, for
+    the TFA)."""
     torch.set_num_threads(params.torch_threads)
     loaded = load_attack(task, params, data_dir, sarsa_dir)
     gate = threshold_gate(choice["method"], loaded, choice["beta"])
     return evaluate_with_controls(
-        gate, choice["method"], choice["target_rate"], seed, control_seed, loaded, task, params
+        gate, choice["method"], choice["target_rate"], seed, control_seed, loaded, task, params, episodes
     )
+
+
+def evaluation_episodes(params: Params) -> list[int]:
+    """The episodes every method of the main run is evaluated on: ``evaluate.episodes`` of
+    ``seeds.evaluation``."""
+    return episode_seeds(params.seeds.evaluation, params.evaluate.episodes)
 
 
 def gate_run(params: Params, task: str, choice: Threshold, clone: dict, seed: int) -> RateGateRun:
