@@ -465,13 +465,6 @@ class RateGateSettings(_Strict):
     selection_episodes: EpisodeCount = Field(description="seeds.gate_selection episodes per evaluation")
     long_runs: RateLongRunSettings
 
-    def budget(self, task: str, target_rate: float) -> tuple[int, int]:
-        """(env steps, env steps between selection looks) of one run of ``task`` at ``target_rate``."""
-        long = self.long_runs
-        if target_rate <= long.up_to_rate and task in long.timesteps:
-            return long.timesteps[task], long.eval_every
-        return self.timesteps[task], self.eval_every
-
 
 class RateSettings(_Strict):
     """Every timing method at common target attack rates, with its controls."""

@@ -32,7 +32,7 @@ import torch
 
 from ssmdp.artefacts import read_manifest
 from ssmdp.attacks import OptimalAttack
-from ssmdp.config import Params
+from ssmdp.config import Params, RateGateSettings
 from ssmdp.gates import Never, RandomGate, Tentative
 from ssmdp.hierarchical import (
     PairedEstimate,
@@ -315,6 +315,15 @@ def evaluation_episodes(params: Params) -> list[int]:
     return episode_seeds(params.seeds.evaluation, params.evaluate.episodes)
 
 
+def gate_budget(settings: RateGateSettings, task: str, target_rate: float) -> tuple[int, int]:
+    """(env steps, env steps between selection looks) of one rate-gate run of ``task`` at
+    ``target_rate``: the long runs' at the low targets of the tasks they name."""
+    long = settings.long_runs
+    if target_rate <= long.up_to_rate and task in long.timesteps:
+        return long.timesteps[task], long.eval_every
+    return settings.timesteps[task], settings.eval_every
+
+
 def gate_run(params: Params, task: str, choice: Threshold, clone: dict, seed: int) -> RateGateRun:
     """The rate-gate run of ``seed`` for the TFA threshold ``choice`` and its ``clone`` (the scale
     of its features and the victim's clean reward per step, from :func:`search_threshold`)."""
@@ -322,7 +331,7 @@ def gate_run(params: Params, task: str, choice: Threshold, clone: dict, seed: in
     # λ in clean reward per step: |r̄| so that the cost stays a cost on a task whose reward is negative.
     unit = abs(clone["reward_per_step"]) if r.dual_scale == "clean_reward_per_step" else 1.0
     sampled = r.acting == "sampled"
-    timesteps, eval_every = r.budget(task, choice["target_rate"])
+    timesteps, eval_every = gate_budget(r, task, choice["target_rate"])
     return RateGateRun(
         target_rate=choice["target_rate"],
         seed=seed,

@@ -9,7 +9,8 @@
 1. validates ``params.yaml`` (:func:`ssmdp.config.load_params`) before anything is touched;
 2. takes a lock on the stage (its file holds the run's pid), so that two runs of it never write
    the same artefacts at once;
-3. copies the stage's outs, as ``dvc.yaml`` declares them, to a backup under ``.dvc/tmp``;
+3. copies the stage's outs, as ``dvc.yaml`` declares them, to a backup under ``.dvc/tmp``
+   (:mod:`ssmdp.stage_backup`);
 4. executes the notebook with papermill, in its own process group, into a temporary file, with the
    commit it runs at as the parameter ``ran_at_commit`` (:func:`code_commit`); every
    process of the run carries :data:`RUN_ENV` in its environment, so that it can be found even
@@ -38,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import errno
 import fcntl
 import os
 import re
@@ -56,8 +56,8 @@ import yaml
 
 from ssmdp.config import ConfigError, load_params
 from ssmdp.layout import DVC_YAML, EXECUTED, PARAMS_FILE
+from ssmdp.stage_backup import BACKUP_ROOT, COMPLETE, RestoreError, backup, backup_dir, restore
 
-BACKUP_ROOT = Path(".dvc/tmp/ssmdp-backup")
 LOCK_ROOT = Path(".dvc/tmp/ssmdp-locks")
 CHECKPOINT_ROOT = Path(".dvc/tmp/ssmdp-checkpoints")
 #: The out of the ``check_params`` stage, which every other stage depends on, so that a plain
@@ -69,7 +69,6 @@ TEMPORARY_NOTEBOOK = re.compile(r"^\.(?P<stem>.+)\.(?P<pid>\d+)\.tmp\.ipynb$")
 CODE = ("ssmdp", "notebooks", DVC_YAML, PARAMS_FILE)
 #: Seconds between SIGTERM and SIGKILL when stopping papermill and its kernel.
 GRACE_SECONDS = 5.0
-COMPLETE = "COMPLETE"
 #: In the environment of every process a run starts (inherited by the kernel and its children):
 #: the repo and the stage, so that what outlives the run's parent is still found.
 RUN_ENV = "SSMDP_STAGE_RUN"
@@ -80,10 +79,6 @@ PR_SET_PDEATHSIG = 1
 
 class StageError(RuntimeError):
     """The stage could not run; nothing was changed."""
-
-
-class RestoreError(StageError):
-    """Putting the outs back stopped part-way; the message says which are back and where the rest are."""
 
 
 class Stale(NamedTuple):
@@ -108,10 +103,6 @@ def stage_outs(stage: str, dvc_yaml: Path = Path(DVC_YAML)) -> list[Path]:
             path = next(iter(entry)) if isinstance(entry, dict) else entry
             paths.append(Path(str(path).replace("${item}", item)))
     return paths
-
-
-def _backup_dir(stage: str) -> Path:
-    return BACKUP_ROOT / stage.replace("/", "_")
 
 
 def _lock_path(stage: str) -> Path:
@@ -175,131 +166,6 @@ def _stop(processes: list) -> list:
         with contextlib.suppress(psutil.NoSuchProcess):
             p.kill()
     return psutil.wait_procs(alive, timeout=GRACE_SECONDS)[1]
-
-
-def backup(stage: str, outs: list[Path]) -> Path:
-    """Copy the existing ``outs`` aside; a ``COMPLETE`` marker says the copy is whole."""
-    root = _backup_dir(stage)
-    shutil.rmtree(root, ignore_errors=True)
-    (root / "files").mkdir(parents=True)
-    present = []
-    for out in outs:
-        dest = root / "files" / out
-        if out.is_file():
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(out, dest)
-            present.append(str(out))
-        elif out.is_dir():
-            shutil.copytree(out, dest)
-            present.append(str(out))
-    (root / "outs.yaml").write_text(yaml.safe_dump({"outs": [str(o) for o in outs], "present": present}))
-    (root / COMPLETE).touch()
-    return root
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    else:
-        path.unlink(missing_ok=True)
-
-
-def _same(a: Path, b: Path) -> bool:
-    """Whether ``a`` and ``b`` are the same files (or trees of them), byte for byte."""
-    if a.is_file() and b.is_file():
-        if a.stat().st_size != b.stat().st_size:
-            return False
-        with a.open("rb") as fa, b.open("rb") as fb:
-            while chunk := fa.read(1 << 20):
-                if chunk != fb.read(len(chunk)):
-                    return False
-        return True
-    if a.is_dir() and b.is_dir():
-        names = sorted(p.name for p in a.iterdir())
-        return names == sorted(p.name for p in b.iterdir()) and all(_same(a / n, b / n) for n in names)
-    return False
-
-
-def _move(src: Path, dst: Path) -> None:
-    """Rename ``src`` onto ``dst`` (which is no directory): no space needed, never half-written.
-
-    Across file systems, copy next to ``dst`` and rename that; the copy is deleted if it fails.
-    """
-    try:
-        os.replace(src, dst)
-        return
-    except OSError as err:
-        if err.errno != errno.EXDEV:
-            raise
-    tmp = dst.with_name(f".{dst.name}.restore.tmp")
-    try:
-        if src.is_dir():
-            shutil.copytree(src, tmp)
-        else:
-            shutil.copy2(src, tmp)
-        os.replace(tmp, dst)
-    except BaseException:
-        _remove(tmp)
-        raise
-    _remove(src)
-
-
-def _put_back(saved: Path | None, out: Path) -> None:
-    """Make ``out`` its backup ``saved`` again (``None``: it did not exist), touching it only if it differs.
-
-    The copy is moved, not copied, out of the backup, so a copy missing from it was put back already.
-    """
-    if saved is None:
-        _remove(out)
-        return
-    if not saved.exists() or _same(saved, out):
-        return
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if not (saved.is_dir() or out.is_dir()):
-        _move(saved, out)
-        return
-    # A directory cannot be renamed onto an existing one: set the run's version aside for the swap,
-    # and back again if the swap fails, so that the out is never missing.
-    aside = out.with_name(f".{out.name}.restore.old")
-    _remove(aside)
-    if out.exists() or out.is_symlink():
-        os.replace(out, aside)
-    try:
-        _move(saved, out)
-    except BaseException:
-        if not out.exists() and aside.exists():
-            os.replace(aside, out)
-        raise
-    _remove(aside)
-
-
-def restore(root: Path) -> list[str]:
-    """Put the outs recorded in ``root`` back as they were (removing those that did not exist).
-
-    Only the outs that differ from their copies are touched, each by a rename where it can be: a
-    restore needs no free space, and what the run did not change keeps its inode and mtime. If it
-    stops part-way (any OSError: ENOSPC when the backup is on another file system), a
-    :class:`RestoreError` says which outs are back and that the rest are still in ``root``, no
-    temporary file is left, and ``--restore`` later carries on from there.
-    """
-    record = yaml.safe_load((root / "outs.yaml").read_text())
-    present = set(record["present"])
-    done: list[str] = []
-    for out in record["outs"]:
-        try:
-            _put_back(root / "files" / out if out in present else None, Path(out))
-        except OSError as err:
-            pending = [o for o in record["outs"] if o not in done]
-            why = err.strerror or (os.strerror(err.errno) if err.errno else str(err))
-            why += f": {err.filename}" if err.filename else ""
-            raise RestoreError(
-                f"[stage] {root.name}: restoring its outs stopped ({why}); as they were: "
-                f"{', '.join(done) or 'none'}; not yet: {', '.join(pending)}, whose copies are still in "
-                f"{root}; free some space and run `python -m ssmdp.stage --restore`"
-            ) from err
-        done.append(out)
-    shutil.rmtree(root)
-    return sorted(present)
 
 
 def restore_stale() -> Stale:
@@ -513,7 +379,7 @@ def run(stage: str, notebook: Path, executed: Path, parameters: list[tuple[str, 
     try:
         root = backup(stage, outs)
     except OSError as err:
-        shutil.rmtree(_backup_dir(stage), ignore_errors=True)
+        shutil.rmtree(backup_dir(stage), ignore_errors=True)
         print(f"[stage] {stage}: could not back up its outs ({err}); nothing was run", file=sys.stderr)
         return 2
     executed.parent.mkdir(parents=True, exist_ok=True)

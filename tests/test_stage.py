@@ -24,7 +24,7 @@ import pytest
 import yaml
 from nbformat.v4 import new_code_cell, new_notebook
 
-from ssmdp import stage
+from ssmdp import stage, stage_backup
 from ssmdp.demo import dvc
 
 REPO = Path(__file__).resolve().parent.parent
@@ -174,11 +174,11 @@ def test_a_signal_to_dvc_stops_the_kernel_and_restores(repo, signum):
 def test_a_backup_left_by_sigkill_is_restored_first(repo, monkeypatch):
     monkeypatch.chdir(repo)
     out = Path("data/Hopper-v5/out.txt")
-    stage.backup("work@Hopper-v5", stage.stage_outs("work@Hopper-v5"))
+    stage_backup.backup("work@Hopper-v5", stage.stage_outs("work@Hopper-v5"))
     out.write_text("half-written")  # ... and then the run was killed with SIGKILL
     assert stage.restore_stale().restored == ["work@Hopper-v5"]
     assert out.read_text() == "committed"
-    assert not stage.BACKUP_ROOT.exists() or not list(stage.BACKUP_ROOT.iterdir())
+    assert not stage_backup.BACKUP_ROOT.exists() or not list(stage_backup.BACKUP_ROOT.iterdir())
 
 
 def test_stage_outs_come_from_dvc_yaml():
@@ -243,7 +243,7 @@ def test_sigkill_of_the_stage_takes_papermill_and_the_kernel_along(bare):
 def test_restore_first_stops_what_is_left_of_a_killed_run(bare, monkeypatch, capsys):
     monkeypatch.chdir(bare)
     out = Path("data/Hopper-v5/out.txt")
-    stage.backup(STAGE, stage.stage_outs(STAGE))
+    stage_backup.backup(STAGE, stage.stage_outs(STAGE))
     out.write_text("half-written")  # ... and the run was killed, but a process of it lives on
     late = f"import time, pathlib; time.sleep(3); pathlib.Path({str(out)!r}).write_text('late')"
     orphan = subprocess.Popen(
@@ -259,13 +259,16 @@ def test_restore_first_stops_what_is_left_of_a_killed_run(bare, monkeypatch, cap
 def test_restore_refuses_while_the_stage_runs(bare, monkeypatch, capsys):
     monkeypatch.chdir(bare)
     out = Path("data/Hopper-v5/out.txt")
-    stage.backup(STAGE, stage.stage_outs(STAGE))
+    stage_backup.backup(STAGE, stage.stage_outs(STAGE))
     out.write_text("being written")
     held = stage._lock(STAGE)  # a live run of the stage
     assert stage.main(["--restore"]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert f"{STAGE} is running (pid {os.getpid()})" in line
-    assert out.read_text() == "being written" and (stage._backup_dir(STAGE) / stage.COMPLETE).is_file()
+    assert (
+        out.read_text() == "being written"
+        and (stage_backup.backup_dir(STAGE) / stage_backup.COMPLETE).is_file()
+    )
     held.close()
     assert stage.main(["--restore"]) == 0
     assert out.read_text() == "committed"
@@ -300,7 +303,7 @@ def outs(tmp_path, monkeypatch) -> dict[str, Path]:
     files["same"].write_text("untouched by the run")
     files["changed"].write_text("committed")
     (data / "tree/a.txt").write_text("committed a")
-    stage.backup(STAGE, stage.stage_outs(STAGE))
+    stage_backup.backup(STAGE, stage.stage_outs(STAGE))
     files["changed"].write_text("half-written")
     (data / "tree/a.txt").write_text("half-written a")
     (data / "tree/new.txt").write_text("made by the run")
@@ -314,17 +317,17 @@ def _stat(path: Path) -> tuple[int, int]:
 
 def test_restore_rewrites_only_the_outs_that_differ(outs):
     same = _stat(outs["same"])
-    stage.restore(stage._backup_dir(STAGE))
+    stage_backup.restore(stage_backup.backup_dir(STAGE))
     assert _stat(outs["same"]) == same  # not rewritten
     assert outs["changed"].read_text() == "committed"
     assert sorted(p.name for p in outs["tree"].iterdir()) == ["a.txt"]
     assert (outs["tree"] / "a.txt").read_text() == "committed a"
-    assert not stage._backup_dir(STAGE).exists()
+    assert not stage_backup.backup_dir(STAGE).exists()
     assert sorted(p.name for p in outs["same"].parent.iterdir()) == ["changed.txt", "same.txt", "tree"]
 
 
 def test_a_full_disk_stops_the_restore_with_one_line_and_keeps_the_backup(outs, monkeypatch, capsys):
-    root = stage._backup_dir(STAGE).resolve()
+    root = stage_backup.backup_dir(STAGE).resolve()
     replace = os.replace
 
     def across_file_systems(src, dst):  # the backup on another file system: files must be copied
@@ -342,12 +345,12 @@ def test_a_full_disk_stops_the_restore_with_one_line_and_keeps_the_backup(outs, 
         full.setattr(shutil, "copy2", full_disk)
         assert stage.main(["--restore"]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert "No space left on device" in line and str(stage._backup_dir(STAGE)) in line
+    assert "No space left on device" in line and str(stage_backup.backup_dir(STAGE)) in line
     assert "as they were: data/Hopper-v5/same.txt" in line and "not yet: data/Hopper-v5/changed.txt" in line
     leftovers = [p for p in Path("data").rglob("*") if p.name.startswith(".")]
     assert not leftovers, leftovers  # no temporary file
-    assert (stage._backup_dir(STAGE) / stage.COMPLETE).is_file()
-    assert (stage._backup_dir(STAGE) / "files" / outs["changed"]).read_text() == "committed"
+    assert (stage_backup.backup_dir(STAGE) / stage_backup.COMPLETE).is_file()
+    assert (stage_backup.backup_dir(STAGE) / "files" / outs["changed"]).read_text() == "committed"
     assert outs["changed"].read_text() == "half-written" and _stat(outs["same"]) == same
 
     # space again: the next --restore carries on
@@ -355,7 +358,7 @@ def test_a_full_disk_stops_the_restore_with_one_line_and_keeps_the_backup(outs, 
     assert (
         outs["changed"].read_text() == "committed" and (outs["tree"] / "a.txt").read_text() == "committed a"
     )
-    assert _stat(outs["same"]) == same and not stage._backup_dir(STAGE).exists()
+    assert _stat(outs["same"]) == same and not stage_backup.backup_dir(STAGE).exists()
 
 
 # --- the kernel's own log, and params checked before dvc -----------------------------------------
