@@ -266,7 +266,7 @@ rates:
     iterations: 3000        # Adam steps
     learning_rate: 1.0e-3
     batch_size: 512
-    label_smoothing: 0.0    # share of each label spread over both decisions (0: the TFA's as they are)
+    label_smoothing: 0.1    # share of each label spread over both decisions (0: the TFA's as they are)
   gate:                     # PPO settings: gate.ppo
     train_seeds: [1, 2, 3, 4, 5]
     timesteps:
@@ -274,10 +274,12 @@ rates:
       HalfCheetah-v5: 300000
       Walker2d-v5: 300000
       Ant-v5: 300000
-    dual_learning_rate: 1.0 # reward units per unit of (rollout rate - target)
-    initial_cost: 1.0       # lambda at the start (reward units per attacked step)
-    dual_scale: reward      # or clean_reward_per_step: lambda and eta in the victim's clean reward per step
-    acting: deterministic   # or sampled: select and evaluate the policy the rate constraint binds
+    dual_learning_rate: 1.0 # units of dual_scale per unit of (rollout rate - target)
+    initial_cost: 1.0       # lambda at the start (units of dual_scale per attacked step)
+    # The three settings below and clone.label_smoothing: the variant the selection episodes prefer
+    # (experiments/rate_gate_pilot/).
+    dual_scale: clean_reward_per_step  # or reward: lambda and eta in reward units
+    acting: sampled         # or deterministic: select and evaluate its most likely decision
     dual_rate: step         # or episode: the dual step reads the per-episode rate a target names
     eval_every: 100000
     selection_episodes: 50  # seeds.gate_selection
