@@ -102,18 +102,13 @@ def tiny_params(raw: dict[str, Any], tasks: str | Sequence[str] = "Hopper-v5") -
             },
             burst_episodes=1,
         )
-        raw["rates"]["gate"].update(
-            train_seeds=[1, 2],
-            timesteps={t: 256 for t in tasks},
-            eval_every=128,
-            selection_episodes=2,
-            # The first target's runs are the long ones, on the first task only.
-            long_runs={
-                "up_to_rate": raw["rates"]["targets"][0],
-                "timesteps": {tasks[0]: 384},
-                "eval_every": 64,
-            },
+        gate = raw["rates"]["gate"]
+        gate.update(
+            train_seeds=[1, 2], timesteps={t: 256 for t in tasks}, eval_every=128, selection_episodes=2
         )
+        if "long_runs" in gate:  # the first target's runs are the long ones, on the first task only
+            first = raw["rates"]["targets"][0]
+            gate["long_runs"] = {"up_to_rate": first, "timesteps": {tasks[0]: 384}, "eval_every": 64}
     if "burst_diagnostic" in raw:
         raw["burst_diagnostic"].update(
             tasks=list(tasks), episodes=2, states=3, bursts=[1, 2], horizons=[3, 5]
