@@ -8,7 +8,7 @@ PPO seed from that same start. A run is judged as the rates stage keeps its chec
 pilot prefers may then be evaluated on them.
 
     python -m ssmdp.rate_gate_pilot --task Walker2d-v5 --rate 0.05 --seeds 1 2 3 \\
-        --set rates.gate.timesteps.Walker2d-v5=300000 \\
+        --set rates.gate.long_runs.timesteps.Walker2d-v5=300000 --set rates.gate.acting=deterministic \\
         --variant plain --variant sampled rates.gate.acting=sampled --out runs/pilot
 
 writes ``<out>/<variant>/<run>/`` (each gate's artefact, selection curve and λ per rollout),
@@ -28,11 +28,12 @@ import torch
 import yaml
 
 from ssmdp.config import ConfigError, Params, load_params, parse_params
-from ssmdp.io import atomic_save
-from ssmdp.layout import COSTS_FILE, DATA, PARAMS_FILE, RUNS_FILE, VARIANTS_FILE
-from ssmdp.rate_gate import CloneData, RateGateMetrics, RateGateRun, train_rate_gate
+from ssmdp.io import atomic_save, read_json
+from ssmdp.layout import COSTS_FILE, DATA, METRICS_FILE, PARAMS_FILE, RUNS_FILE, VARIANTS_FILE
+from ssmdp.rate_gate import CloneData, RateGate, RateGateMetrics, RateGateRun, train_rate_gate
 from ssmdp.rates import gate_run, load_attack, search_threshold
 from ssmdp.ray_tasks import gather, put, ray_session
+from ssmdp.rollout import rollout
 
 #: The last rollouts whose attack rate a run's summary averages (the rate the dual step settles at).
 LAST_ROLLOUTS = 10
@@ -57,17 +58,46 @@ def with_overrides(params: Params, overrides: list[str]) -> Params:
     return parse_params(raw)
 
 
-def _train(
-    task: str, run: RateGateRun, data: CloneData, params: Params, data_dir: str, out_dir: str
-) -> RateGateMetrics:
-    """One gate of one variant (a Ray task): train it and keep its best checkpoint in ``out_dir``."""
+def rate_split(task: str, run: RateGateRun, params: Params, data_dir: str, gate_dir: str) -> dict[str, float]:
+    """The kept gate of ``gate_dir`` on the selection episodes again: its rate per episode (what a
+    target names and selection reads) beside its share of all attacked steps, and the per-episode
+    rates of the episodes that end early (falls) and of those that run to the time limit."""
     torch.set_num_threads(params.torch_threads)
     loaded = load_attack(task, params, data_dir)
     v, h, t, q = loaded["victim"], loaded["adversary"], loaded["tentative"], loaded["q_sha256"]
-    return train_rate_gate(task, run, v, h, t, q, data, out_dir, params.rollout_envs)
+    gate = RateGate.load(gate_dir, v, h, t, q, run.sampling_seed)
+    res = rollout(v, task, list(run.selection_seeds), adversary=h, gate=gate, n_envs=params.rollout_envs)
+    rates, lengths = res.attack_rates, res.lengths
+    fell = lengths < lengths.max() if len(set(lengths)) > 1 else np.zeros(len(lengths), bool)
+    return {
+        "selection_episode_rate": float(rates.mean()),
+        "selection_step_rate": float(res.attacked_steps.sum() / lengths.sum()),
+        "selection_falls": float(fell.mean()),
+        "falling_episode_rate": float(rates[fell].mean()) if fell.any() else np.nan,
+        "surviving_episode_rate": float(rates[~fell].mean()) if (~fell).any() else np.nan,
+    }
 
 
-def run_row(variant: str, metrics: RateGateMetrics, costs: pd.DataFrame) -> dict[str, Any]:
+def _train(
+    task: str, run: RateGateRun, data: CloneData, params: Params, data_dir: str, out_dir: str
+) -> tuple[RateGateMetrics, dict[str, float]]:
+    """One gate of one variant (a Ray task): train it, keep its best checkpoint in ``out_dir``, and
+    split its rate (:func:`rate_split`)."""
+    torch.set_num_threads(params.torch_threads)
+    loaded = load_attack(task, params, data_dir)
+    v, h, t, q = loaded["victim"], loaded["adversary"], loaded["tentative"], loaded["q_sha256"]
+    metrics = train_rate_gate(task, run, v, h, t, q, data, out_dir, params.rollout_envs)
+    return metrics, rate_split(task, run, params, data_dir, out_dir)
+
+
+def _split_only(task: str, run: RateGateRun, params: Params, data_dir: str, out_dir: str):
+    """A run already in ``out_dir`` (a Ray task): its metrics, and its rate split."""
+    return read_json(Path(out_dir) / METRICS_FILE), rate_split(task, run, params, data_dir, out_dir)
+
+
+def run_row(
+    variant: str, metrics: RateGateMetrics, split: dict[str, float], costs: pd.DataFrame
+) -> dict[str, Any]:
     """One run's summary: its kept checkpoint on the selection episodes, and where λ went."""
     last = costs.tail(LAST_ROLLOUTS)
     return {
@@ -80,6 +110,7 @@ def run_row(variant: str, metrics: RateGateMetrics, costs: pd.DataFrame) -> dict
         "within_tolerance": metrics["within_tolerance"],
         "kept_trained": metrics["best_timesteps"] > 0,
         "best_timesteps": metrics["best_timesteps"],
+        **split,
         "rollout_rate_last": float(last["rollout_attack_rate"].mean()),
         "final_cost": metrics["final_cost"],
         "wall_seconds": metrics["wall_seconds"],
@@ -111,8 +142,10 @@ def compare_variants(
     seeds: list[int],
     data_dir: str | Path,
     out_dir: str | Path,
+    train: bool = True,
 ) -> pd.DataFrame:
-    """Train one gate per (variant, seed) from the same TFA start; the per-variant table."""
+    """Train one gate per (variant, seed) from the same TFA start; the per-variant table. With
+    ``train`` False, the runs already in ``out_dir`` are read and only their rates are split again."""
     if task not in params.rates.tasks:
         raise ConfigError(f"unknown task {task!r}; the rates stage runs {', '.join(params.rates.tasks)}")
     if not variants:
@@ -133,14 +166,17 @@ def compare_variants(
             for name, p in configured.items()
             for seed in seeds
         ]
+        work = _train if train else _split_only
         refs = [
-            remote(_train)(task, run, data, configured[name], data_dir, str(folder / run.name))
+            remote(work)(
+                task, run, *([data] if train else []), configured[name], data_dir, str(folder / run.name)
+            )
             for name, run, folder in jobs
         ]
         results = gather(refs, f"pilot@{task} gates")
     rows = [
-        run_row(name, m, pd.read_csv(folder / run.name / COSTS_FILE))
-        for (name, run, folder), m in zip(jobs, results, strict=True)
+        run_row(name, m, split, pd.read_csv(folder / run.name / COSTS_FILE))
+        for (name, run, folder), (m, split) in zip(jobs, results, strict=True)
     ]
     runs = pd.DataFrame(rows)
     table = variant_table(runs)
@@ -159,6 +195,7 @@ class Pilot(NamedTuple):
     seeds: list[int]
     data_dir: str
     out_dir: str
+    train: bool
 
 
 def parser() -> argparse.ArgumentParser:
@@ -178,6 +215,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=PARAMS_FILE)
     p.add_argument("--data", default=None, help="the task's stage folders (default: data/<task>)")
     p.add_argument("--out", required=True)
+    p.add_argument(
+        "--split-only",
+        action="store_true",
+        help="train nothing: split the rates of the runs already in --out again (runs.csv, variants.csv)",
+    )
     return p
 
 
@@ -194,7 +236,14 @@ def prepare(argv: list[str] | None = None) -> Pilot:
         with_overrides(params, sets)
     data_dir = args.data or str(DATA / args.task)
     return Pilot(
-        args.task, args.rate, with_overrides(params, args.set), variants, args.seeds, data_dir, args.out
+        args.task,
+        args.rate,
+        with_overrides(params, args.set),
+        variants,
+        args.seeds,
+        data_dir,
+        args.out,
+        not args.split_only,
     )
 
 
