@@ -16,10 +16,10 @@ Training, for one ρ and one PPO seed:
    runs on selection episodes; the checkpoint kept has the lowest victim return among those whose
    selection rate is within tolerance of ρ (the closest rate if none is).
 
-Two settings make the policy that is constrained the one that is judged. ``acting: sampled``
-selects and evaluates the gate as PPO trains it, a draw from its policy (a seeded RNG per rollout),
-whose rate is the one the dual step reads; ``deterministic`` judges its most likely decision. The
-optimum of a constrained MDP is in general randomized, so the sampled gate is the SS-MDP's answer.
+Four settings change what is trained and judged. ``acting: sampled`` selects and evaluates the
+gate as PPO trains it, a draw from its policy (a seeded RNG per rollout), the policy the dual step
+constrains; ``deterministic`` judges its most likely decision. The optimum of a constrained MDP is
+in general randomized, so the sampled gate is the SS-MDP's answer.
 ``dual_scale: clean_reward_per_step`` measures λ and η in the victim's mean clean reward per step,
 so one η moves λ alike on every task. ``label_smoothing`` tempers the clone's start.
 
