@@ -159,11 +159,18 @@ def test_the_pilot_trains_each_variant_from_one_start(pipeline, tmp_path):
     from ssmdp.rate_gate_pilot import compare_variants
 
     params = load_params(pipeline / "params.yaml")
-    variants = {"plain": [], "sampled": ["rates.gate.acting=sampled"]}
+    plain = [
+        "rates.gate.acting=deterministic",
+        "rates.gate.dual_scale=reward",
+        "rates.clone.label_smoothing=0.0",
+    ]
+    variants = {"plain": plain, "sampled": [*plain, "rates.gate.acting=sampled"]}
     table = compare_variants(TASK, 0.1, params, variants, [1, 2], pipeline / "data" / TASK, tmp_path)
     assert list(table["variant"]) == ["plain", "sampled"] and (table["seeds"] == 2).all()
     runs = pd.read_csv(tmp_path / "runs.csv")
     assert len(runs) == 4 and runs["selection_rate"].between(0, 1).all()
+    # Rolled out again on the same selection episodes, each kept gate attacks as selection saw it.
+    assert runs["selection_episode_rate"].to_numpy() == pytest.approx(runs["selection_rate"].to_numpy())
     # The same clone data and seed: the two variants start from the same gate, and only the
     # sampled one records the start's entropy (a variant of the plain gate).
     by = runs.set_index(["variant", "seed"])
