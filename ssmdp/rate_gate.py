@@ -26,7 +26,7 @@ so one η moves λ alike on every task. ``label_smoothing`` tempers the clone's 
 The rate a target names is the mean over episodes of each episode's share of attacked steps, as the
 β search, the selection and the evaluation read it. A rollout's share of attacked steps is another
 number where a gate makes the victim fall: the short episodes it ends are the attacked ones, so
-per step it attacks less (Walker2d at 0.05: 0.017–0.019 against 0.053–0.056 per episode).
+per step it attacks less (a third as much on Walker2d at 0.05: experiments/rate_gate_pilot/).
 ``dual_rate: episode`` has the dual step read the episode rate too, over the episodes that end in
 each rollout.
 """
