@@ -349,11 +349,13 @@ def check(
         tasks=list(tasks),
         targets=list(targets),
     )
+    # The work tree is copied first, as ``report.head`` names it: a commit made while the base side
+    # runs is not what this check compared.
+    head_scratch = scratch_copy(cache / "head", repo=repo)
+    write_tiny_params(head_scratch, tasks)
     base_scratch = export_revision(report.base, cache / "base", repo)
     write_tiny_params(base_scratch, tasks)
     base_dir = cached_run(base_scratch, targets, cache)
-    head_scratch = scratch_copy(cache / "head", repo=repo)
-    write_tiny_params(head_scratch, tasks)
     head_dir = cached_run(head_scratch, targets, cache)
     return compare(base_dir, head_dir, report)
 
