@@ -22,6 +22,7 @@ import copy
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 import torch
@@ -29,7 +30,7 @@ import yaml
 
 from ssmdp.config import ConfigError, Params, load_params, parse_params
 from ssmdp.io import atomic_save, read_json
-from ssmdp.layout import COSTS_FILE, DATA, METRICS_FILE, PARAMS_FILE, RUNS_FILE, VARIANTS_FILE
+from ssmdp.layout import COSTS_FILE, DATA, METRICS_FILE, PARAMS_FILE, RUNS_FILE, VARIANTS_FILE, TaskDirs
 from ssmdp.rate_gate import CloneData, RateGate, RateGateMetrics, RateGateRun, train_rate_gate
 from ssmdp.rates import gate_run, load_attack, search_threshold
 from ssmdp.ray_tasks import gather, put, ray_session
@@ -68,7 +69,7 @@ def rate_split(task: str, run: RateGateRun, params: Params, data_dir: str, gate_
     gate = RateGate.load(gate_dir, v, h, t, q, run.sampling_seed)
     res = rollout(v, task, list(run.selection_seeds), adversary=h, gate=gate, n_envs=params.rollout_envs)
     rates, lengths = res.attack_rates, res.lengths
-    fell = lengths < lengths.max() if len(set(lengths)) > 1 else np.zeros(len(lengths), bool)
+    fell = lengths < gym.spec(task).max_episode_steps
     return {
         "selection_episode_rate": float(rates.mean()),
         "selection_step_rate": float(res.attacked_steps.sum() / lengths.sum()),
@@ -235,6 +236,13 @@ def prepare(argv: list[str] | None = None) -> Pilot:
     for sets in variants.values():
         with_overrides(params, sets)
     data_dir = args.data or str(DATA / args.task)
+    missing = [
+        str(d) for d in (TaskDirs(Path(data_dir)).victim, TaskDirs(Path(data_dir)).sarsa) if not d.is_dir()
+    ]
+    if missing:
+        raise ConfigError(
+            f"no stage folder {', '.join(missing)}: the pilot needs the task's victim, h and Q′"
+        )
     return Pilot(
         args.task,
         args.rate,

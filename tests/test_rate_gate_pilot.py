@@ -39,12 +39,19 @@ def _argv(tmp_path: Path, *extra: str) -> list[str]:
             "--out", str(tmp_path / "out"), *extra]  # fmt: skip
 
 
-def test_a_good_command_is_read_with_every_variant():
+def _data(tmp_path: Path) -> Path:
+    """A task's stage folders, as far as the command's check looks."""
+    for stage in ("victim", "sarsa"):
+        (tmp_path / "data" / stage).mkdir(parents=True, exist_ok=True)
+    return tmp_path / "data"
+
+
+def test_a_good_command_is_read_with_every_variant(tmp_path):
     common = "rates.gate.eval_every=500"
     argv = ["--set", common, "--variant", "plain", "--variant", "sampled", "rates.gate.acting=sampled"]
-    pilot = prepare(_argv(Path("/nonexistent"), *argv))
+    pilot = prepare(_argv(Path("/nonexistent"), *argv, "--data", str(_data(tmp_path))))
     assert pilot.variants == {"plain": [common], "sampled": [common, "rates.gate.acting=sampled"]}
-    assert pilot.params.rates.gate.eval_every == 500 and pilot.data_dir == "data/Walker2d-v5"
+    assert pilot.params.rates.gate.eval_every == 500 and pilot.data_dir == str(_data(tmp_path))
 
 
 @pytest.mark.parametrize(
@@ -53,6 +60,7 @@ def test_a_good_command_is_read_with_every_variant():
         (["--variant", "a", "rates.gate.acting=never"], "acting"),
         (["--variant", "a", "--variant", "a", "rates.gate.acting=sampled"], "share a name"),
         (["--set", "rates.gate.eval_every=0", "--variant", "a"], "eval_every"),
+        (["--variant", "a", "--data", "/nonexistent/Walker2d-v5"], "no stage folder"),
     ],
 )
 def test_a_bad_command_is_refused_before_anything_is_written(tmp_path, extra, problem):
