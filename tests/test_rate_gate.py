@@ -201,6 +201,8 @@ def test_a_variant_is_recorded_and_the_plain_gate_is_unchanged(victim):
     from ssmdp.config import parse_params
 
     raw = tiny_params()
+    raw["rates"]["gate"].update(acting="deterministic", dual_scale="reward", dual_rate="step")
+    raw["rates"]["clone"]["label_smoothing"] = 0.0
     choice = {"target_rate": 0.1, "beta": 0.5}
     clone_info = {"scale": 2.0, "reward_per_step": -3.0}
     run = gate_run(parse_params(raw), TASK, choice, clone_info, seed=1)
