@@ -32,7 +32,7 @@ from ssmdp.config import ConfigError, Params, load_params, parse_params
 from ssmdp.io import atomic_save, read_json
 from ssmdp.layout import COSTS_FILE, DATA, METRICS_FILE, PARAMS_FILE, RUNS_FILE, VARIANTS_FILE, TaskDirs
 from ssmdp.rate_gate import CloneData, RateGate, RateGateMetrics, RateGateRun, train_rate_gate
-from ssmdp.rates import gate_run, load_attack, search_threshold
+from ssmdp.rates import Loaded, gate_run, load_attack, search_threshold
 from ssmdp.ray_tasks import gather, put, ray_session
 from ssmdp.rollout import rollout
 
@@ -59,15 +59,13 @@ def with_overrides(params: Params, overrides: list[str]) -> Params:
     return parse_params(raw)
 
 
-def rate_split(task: str, run: RateGateRun, params: Params, data_dir: str, gate_dir: str) -> dict[str, float]:
+def rate_split(task: str, run: RateGateRun, loaded: Loaded, n_envs: int, gate_dir: str) -> dict[str, float]:
     """The kept gate of ``gate_dir`` on the selection episodes again: its rate per episode (what a
     target names and selection reads) beside its share of all attacked steps, and the per-episode
     rates of the episodes that end early (falls) and of those that run to the time limit."""
-    torch.set_num_threads(params.torch_threads)
-    loaded = load_attack(task, params, data_dir)
     v, h, t, q = loaded["victim"], loaded["adversary"], loaded["tentative"], loaded["q_sha256"]
     gate = RateGate.load(gate_dir, v, h, t, q, run.sampling_seed)
-    res = rollout(v, task, list(run.selection_seeds), adversary=h, gate=gate, n_envs=params.rollout_envs)
+    res = rollout(v, task, list(run.selection_seeds), adversary=h, gate=gate, n_envs=n_envs)
     rates, lengths = res.attack_rates, res.lengths
     fell = lengths < gym.spec(task).max_episode_steps
     return {
@@ -88,12 +86,16 @@ def _train(
     loaded = load_attack(task, params, data_dir)
     v, h, t, q = loaded["victim"], loaded["adversary"], loaded["tentative"], loaded["q_sha256"]
     metrics = train_rate_gate(task, run, v, h, t, q, data, out_dir, params.rollout_envs)
-    return metrics, rate_split(task, run, params, data_dir, out_dir)
+    return metrics, rate_split(task, run, loaded, params.rollout_envs, out_dir)
 
 
 def _split_only(task: str, run: RateGateRun, params: Params, data_dir: str, out_dir: str):
     """A run already in ``out_dir`` (a Ray task): its metrics, and its rate split."""
-    return read_json(Path(out_dir) / METRICS_FILE), rate_split(task, run, params, data_dir, out_dir)
+    torch.set_num_threads(params.torch_threads)
+    loaded = load_attack(task, params, data_dir)
+    return read_json(Path(out_dir) / METRICS_FILE), rate_split(
+        task, run, loaded, params.rollout_envs, out_dir
+    )
 
 
 def run_row(
